@@ -1,0 +1,47 @@
+"""bangbang-acme: bang-bang (Bernoulli) policies for continuous control with MPO, Acme-style.
+
+The supported install is `make setup` (or any `make` target): a Python 3.10 venv with the exact,
+verified set in requirements/lock.txt installed with --no-deps. `pip install .` alone gives the
+pure-JAX algorithm core; the `distributed` extra adds the 2022 DeepMind stack, which exists for
+Python 3.10 only.
+"""
+import setuptools
+
+# Direct needs of the algorithm core and the environments (no TensorFlow, Reverb or Launchpad).
+CORE = [
+    "numpy>=1.24",
+    "jax>=0.4.30",
+    "dm-haiku>=0.0.12",
+    "optax>=0.2",
+    "rlax>=0.1.6",
+    "chex>=0.1.86",
+    "dm-env>=1.6",
+    "dm-tree>=0.1.8",
+    "dm_control>=1.0.16",
+    "absl-py",
+]
+
+# Replay, actors and the Launchpad program. Pinned as in requirements/lock.txt (see its README).
+DISTRIBUTED = [
+    "dm-acme==0.4.0",
+    "dm-reverb==0.7.0",
+    "dm-launchpad==0.5.2",
+    "tensorflow-cpu==2.8.4",
+    "tensorboard==2.8.0",
+    "tqdm",
+]
+
+setuptools.setup(
+    name="bangbang-acme",
+    version="0.1.0",
+    description="Bang-bang (Bernoulli) and Gaussian MPO for continuous control, Acme-style.",
+    long_description=__doc__,
+    packages=setuptools.find_packages(include=["bangbang_acme", "bangbang_acme.*"]),
+    python_requires=">=3.10",
+    install_requires=CORE,
+    extras_require={"distributed": [f'{r}; python_version == "3.10"' for r in DISTRIBUTED]},
+    classifiers=[
+        "Programming Language :: Python :: 3.10",
+        "Topic :: Scientific/Engineering :: Artificial Intelligence",
+    ],
+)

@@ -1,0 +1,232 @@
+"""Each environment wrapper against its definition, on real dm_control physics with fixed seeds.
+
+Twin environments (same task, same seed, no wrapper) give the reference values; the sensor-failure
+wrappers are checked on a fake environment whose readings are a step counter, so every reading is
+distinct and a held or dropped value is unambiguous.
+"""
+import dm_env
+import numpy as np
+import pytest
+from dm_env import specs
+
+from bangbang_acme.environments import (EnvironmentOptions, NonFiniteError, make_environment,
+                                        wrappers)
+
+TASK = "cartpole:swingup"
+
+
+def rollout(env, actions):
+  """Observations and rewards after reset for a fixed action sequence (stops at episode end)."""
+  ts = env.reset()
+  observations, rewards = [ts.observation], []
+  for a in actions:
+    ts = env.step(a)
+    observations.append(ts.observation)
+    rewards.append(ts.reward)
+    if ts.last():
+      break
+  return np.array(observations), np.array(rewards)
+
+
+def random_actions(n, dims=1, seed=0):
+  return np.random.default_rng(seed).uniform(-1, 1, (n, dims)).astype(np.float32)
+
+
+def test_specs_and_episode_length():
+  env = make_environment(TASK, seed=0)
+  assert env.observation_spec().dtype == np.float32
+  assert env.observation_spec().shape == (5,)
+  spec = env.action_spec()
+  assert (spec.minimum, spec.maximum) == (-1.0, 1.0)
+  ts, steps = env.reset(), 0
+  assert ts.observation.dtype == np.float32
+  while not ts.last():
+    ts = env.step(np.zeros(1))
+    steps += 1
+  assert steps == 1000
+
+
+def test_same_seed_same_episode_and_different_seed_differs():
+  a = rollout(make_environment(TASK, seed=3), random_actions(50))[0]
+  b = rollout(make_environment(TASK, seed=3), random_actions(50))[0]
+  c = rollout(make_environment(TASK, seed=4), random_actions(50))[0]
+  np.testing.assert_array_equal(a, b)
+  assert not np.array_equal(a, c)
+
+
+@pytest.mark.parametrize("repeat", [2, 10])
+def test_action_repeat_sums_rewards_and_keeps_duration(repeat):
+  actions = random_actions(2000 // repeat)
+  obs, rewards = rollout(make_environment(TASK, seed=1, action_repeat=repeat), actions)
+  twin_obs, twin_rewards = rollout(make_environment(TASK, seed=1), np.repeat(actions, repeat, 0))
+  assert len(rewards) == 1000 // repeat
+  np.testing.assert_allclose(rewards, twin_rewards.reshape(-1, repeat).sum(1), rtol=1e-6)
+  np.testing.assert_array_equal(obs[1:], twin_obs[repeat::repeat])
+
+
+@pytest.mark.parametrize("threshold", [0.5, 0.1])
+def test_sparse_reward_is_the_formula_of_the_dense_reward(threshold):
+  actions = random_actions(300, 6)
+  env = make_environment("walker:walk", seed=2, sparse_reward=True, sparse_threshold=threshold)
+  _, sparse = rollout(env, actions)
+  _, dense = rollout(make_environment("walker:walk", seed=2), actions)
+  t = threshold
+  np.testing.assert_allclose(sparse, np.clip(dense - t, 0, 1 - t) / (1 - t), rtol=1e-6)
+  if t == 0.1:  # random walker rewards straddle 0.1, so both branches of the clip are checked
+    assert 0.0 < (dense > t).mean() < 1.0
+
+
+def test_quadratic_action_penalty():
+  actions = random_actions(100, 6)
+  _, penalised = rollout(make_environment("walker:walk", seed=0, action_penalty=0.5), actions)
+  _, plain = rollout(make_environment("walker:walk", seed=0), actions)
+  np.testing.assert_allclose(penalised, plain - 0.5 * (actions ** 2).sum(1) / 6, rtol=1e-5)
+
+
+def test_action_difference_penalty_appends_previous_action():
+  actions = random_actions(100, 6)
+  env = make_environment("walker:walk", seed=0, action_difference_penalty=0.5)
+  assert env.observation_spec().shape == (24 + 6,)
+  obs, penalised = rollout(env, actions)
+  twin_obs, plain = rollout(make_environment("walker:walk", seed=0), actions)
+  previous = np.concatenate([np.zeros((1, 6), np.float32), actions])
+  np.testing.assert_array_equal(obs[:, 24:], previous)
+  np.testing.assert_array_equal(obs[:, :24], twin_obs)
+  expected = plain - 0.5 * ((actions - previous[:-1]) ** 2).sum(1) / 6
+  np.testing.assert_allclose(penalised, expected, rtol=1e-5)
+
+
+def test_observation_noise_has_the_configured_stddev():
+  actions = random_actions(1000)
+  noisy, _ = rollout(make_environment(TASK, seed=0, observation_noise=0.3), actions)
+  clean, _ = rollout(make_environment(TASK, seed=0), actions)
+  residual = noisy - clean
+  assert abs(residual.std() - 0.3) < 0.01
+  assert abs(residual.mean()) < 0.02
+
+
+@pytest.mark.parametrize("delay", [1, 6])
+def test_observation_delay(delay):
+  actions = random_actions(100)
+  delayed, _ = rollout(make_environment(TASK, seed=0, observation_delay=delay), actions)
+  clean, _ = rollout(make_environment(TASK, seed=0), actions)
+  np.testing.assert_array_equal(delayed[delay:], clean[:-delay])
+  np.testing.assert_array_equal(delayed[:delay], np.repeat(clean[:1], delay, 0))
+
+
+class CounterEnvironment(dm_env.Environment):
+  """Fake: 3 sensors reading step + 1000 * sensor index, so every reading is distinct."""
+
+  def __init__(self, values=None):
+    self._t = 0
+    self._values = values
+
+  def _obs(self):
+    if self._values is not None:
+      return self._values[self._t]
+    return (self._t + 1000.0 * np.arange(3)).astype(np.float32)
+
+  def reset(self):
+    self._t = 0
+    return dm_env.restart(self._obs())
+
+  def step(self, action):
+    self._t += 1
+    return dm_env.transition(0.0, self._obs())
+
+  def observation_spec(self):
+    return specs.Array((3,), np.float32)
+
+  def action_spec(self):
+    return specs.BoundedArray((1,), np.float32, 0.0, 2.0)
+
+
+def failure_runs(out, truth):
+  """(sensor, start, length, reading before, readings) for each maximal run of readings != truth.
+
+  A run still going at the last step is left out (its length is not known).
+  """
+  runs = []
+  for d in range(out.shape[1]):
+    bad = out[:, d] != truth[:, d]
+    t = 0
+    while t < len(bad):
+      if bad[t]:
+        start = t
+        while t < len(bad) and bad[t]:
+          t += 1
+        if t < len(bad):
+          runs.append((d, start, t - start, out[start - 1, d], out[start:t, d]))
+      t += 1
+  return runs
+
+
+@pytest.mark.parametrize("kind", ["stuck", "dropped"])
+def test_failed_sensors_hold_or_zero_for_exactly_the_duration(kind):
+  cls = wrappers.StuckSensors if kind == "stuck" else wrappers.DroppedSensors
+  steps, p, n = 20000, 0.05, 5
+  env = cls(CounterEnvironment(), probability=p, duration=n, seed=0)
+  out, _ = rollout(env, np.zeros((steps, 1)))
+  truth, _ = rollout(CounterEnvironment(), np.zeros((steps, 1)))
+  runs = failure_runs(out, truth)
+  assert runs, "no sensor failed in 20000 steps at p = 0.05"
+  for _, start, length, before, values in runs:
+    assert length % n == 0, "a failure lasts exactly n steps (back-to-back failures chain)"
+    expected = before if kind == "stuck" else 0.0
+    np.testing.assert_array_equal(values, expected)
+  # Onsets happen at rate p per healthy step.
+  onsets = sum(length // n for _, _, length, _, _ in runs)
+  healthy_steps = 3 * steps - onsets * n
+  assert abs(onsets / healthy_steps - p) < 0.006
+
+
+def test_canonical_actions_map_onto_task_bounds():
+  received = []
+
+  class Recorder(CounterEnvironment):
+    def step(self, action):
+      received.append(np.array(action))
+      return super().step(action)
+
+  env = wrappers.CanonicalActions(Recorder())
+  env.reset()
+  for a in (-1.0, 0.0, 1.0, 3.0):
+    env.step(np.array([a], np.float32))
+  np.testing.assert_allclose(np.concatenate(received), [0.0, 1.0, 2.0, 2.0])
+
+
+def test_non_finite_observation_raises_a_clear_error():
+  values = np.zeros((10, 3), np.float32)
+  values[4, 1] = np.nan
+  fake = CounterEnvironment(values)
+  fake.observation_spec = lambda: {"position": specs.Array((3,), np.float32)}
+  as_dict = type("Dict", (wrappers.Wrapper,), {
+      "reset": lambda self: self._wrap(self._environment.reset()),
+      "step": lambda self, a: self._wrap(self._environment.step(a)),
+      "_wrap": lambda self, ts: ts._replace(observation={"position": ts.observation}),
+  })(fake)
+  env = wrappers.FiniteGuard(as_dict, "fake:task")
+  env.reset()
+  for _ in range(3):
+    env.step(np.zeros(1))
+  with pytest.raises(NonFiniteError, match="non-finite position at step 4"):
+    env.step(np.zeros(1))
+
+
+def test_unknown_task_and_option_list_the_valid_ones():
+  with pytest.raises(ValueError, match="Valid tasks: .*walker:walk"):
+    make_environment("walker:jog", seed=0)
+  with pytest.raises(ValueError, match="valid options: .*action_repeat"):
+    make_environment(TASK, seed=0, action_repaet=2)
+  with pytest.raises(ValueError, match="action_repeat"):
+    EnvironmentOptions(action_repeat=0)
+
+
+@pytest.mark.parametrize("task", ["pendulum:swingup", "cartpole:swingup_sparse", "cheetah:run",
+                                  "finger:spin", "quadruped:run", "humanoid:walk", "dog:walk"])
+def test_paper_tasks_load_and_step(task):
+  env = make_environment(task, seed=0)
+  ts = env.reset()
+  ts = env.step(np.ones(env.action_spec().shape, np.float32))
+  assert ts.observation.shape == env.observation_spec().shape
+  assert np.isfinite(ts.reward)
