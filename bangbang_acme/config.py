@@ -1,0 +1,57 @@
+"""Hyper-parameters of the MPO learner. Defaults after Acme's MPO and the paper."""
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class MPOConfig:
+  # Optimisation.
+  batch_size: int = 256               # sequences per SGD step
+  policy_learning_rate: float = 1e-4
+  critic_learning_rate: float = 1e-4
+  dual_learning_rate: float = 1e-2
+  max_gradient_norm: float = 40.0     # clips policy and critic gradients (not the duals')
+  steps_per_update: int = 1           # SGD steps fused under one lax.scan per Learner.step()
+  target_update_period: int = 100     # learner steps between hard target-network updates
+
+  # E-step.
+  num_samples: int = 20               # N actions per state from the target policy
+  epsilon: float = 0.1                # KL bound of the non-parametric policy (temperature dual)
+  init_temperature: float = 10.0
+
+  # M-step constraints, KL(target || online).
+  epsilon_mean: float = 0.0025        # Gaussian mean
+  epsilon_stddev: float = 1e-6        # Gaussian stddev
+  epsilon_categorical: float = 0.1    # categorical heads (the paper's bound)
+  per_dim_constraining: bool = True   # one α per action dimension
+  init_alpha_mean: float = 10.0
+  init_alpha_stddev: float = 1000.0
+  init_alpha_categorical: float = 10.0
+
+  # Out-of-bounds action penalty for the Gaussian (multi-objective MPO, Abdolmaleki et al. 2020).
+  action_penalization: bool = True
+  epsilon_penalty: float = 0.001
+
+  # Critic.
+  discount: float = 0.99
+  critic_type: str = "retrace"        # 'retrace' | 'n_step'
+  retrace_lambda: float = 0.95
+  sequence_length: int = 4            # T steps per replay item; targets for the first T-1
+  num_bootstrap_samples: int = 20     # M policy samples for E_π Q at bootstrap states
+
+  def __post_init__(self):
+    if self.critic_type not in ("retrace", "n_step"):
+      raise ValueError(f"critic_type must be 'retrace' or 'n_step', got {self.critic_type!r}")
+    if self.sequence_length < 2:
+      raise ValueError(f"sequence_length must be >= 2 (one transition), got {self.sequence_length}")
+    for name in ("batch_size", "num_samples", "num_bootstrap_samples", "steps_per_update",
+                 "target_update_period"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+    for name in ("epsilon", "epsilon_mean", "epsilon_stddev", "epsilon_categorical",
+                 "epsilon_penalty"):
+      if getattr(self, name) <= 0:
+        raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+    if not 0.0 <= self.discount <= 1.0 or not 0.0 <= self.retrace_lambda <= 1.0:
+      raise ValueError("discount and retrace_lambda must be in [0, 1]")

@@ -1,0 +1,288 @@
+"""The MPO learner: a `TrainingState`, one pure `sgd_step(state, batch)`, and `Learner`.
+
+Shape key: B sequences per batch, T steps per sequence, S = B·T states, N action samples per
+state, O observation size, D action dimensions.
+
+`Learner` has the interface of Acme's `core.Learner` and `core.VariableSource` (`step`,
+`get_variables`, `save`, `restore`) without importing Acme (whose `core` imports Launchpad); the
+replay layer registers it with Acme's ABCs.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from typing import Iterator, NamedTuple, Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from bangbang_acme import critic as critic_lib
+from bangbang_acme import distributions, mpo
+from bangbang_acme.config import MPOConfig
+from bangbang_acme.networks import GAUSSIAN, MPONetworks
+
+
+class SequenceBatch(NamedTuple):
+  """Replay sequences; `mask` is 1 on real transitions (see `critic`'s module docstring)."""
+  observation: jax.Array  # [B, T, O]
+  action: jax.Array       # [B, T, D]
+  reward: jax.Array       # [B, T]
+  discount: jax.Array     # [B, T]  environment discount d_t (γ is applied here)
+  log_prob: jax.Array     # [B, T]  behaviour log μ(a_t|o_t), stored by the actor
+  mask: jax.Array         # [B, T]
+
+
+class TrainingState(NamedTuple):
+  policy_params: dict
+  target_policy_params: dict
+  critic_params: dict
+  target_critic_params: dict
+  dual_params: dict
+  policy_opt_state: optax.OptState
+  critic_opt_state: optax.OptState
+  dual_opt_state: optax.OptState
+  key: jax.Array
+  steps: jax.Array          # [] int32, SGD steps applied or skipped
+  skipped_steps: jax.Array  # [] int32, steps skipped for non-finite losses or gradients
+
+
+@dataclasses.dataclass(frozen=True)
+class Optimizers:
+  policy: optax.GradientTransformation
+  critic: optax.GradientTransformation
+  dual: optax.GradientTransformation
+
+
+def make_optimizers(config: MPOConfig) -> Optimizers:
+  clip = optax.clip_by_global_norm(config.max_gradient_norm)
+  return Optimizers(policy=optax.chain(clip, optax.adam(config.policy_learning_rate)),
+                    critic=optax.chain(clip, optax.adam(config.critic_learning_rate)),
+                    dual=optax.adam(config.dual_learning_rate))
+
+
+def init_training_state(networks: MPONetworks, config: MPOConfig, optimizers: Optimizers,
+                        key) -> TrainingState:
+  key, init_key = jax.random.split(key)
+  policy_params, critic_params = networks.init(init_key)
+  duals = mpo.init_duals(
+      networks.head.kind == GAUSSIAN, networks.action_size,
+      per_dim=config.per_dim_constraining, temperature=config.init_temperature,
+      alpha_mean=config.init_alpha_mean, alpha_stddev=config.init_alpha_stddev,
+      alpha_categorical=config.init_alpha_categorical,
+      action_penalty=config.action_penalization)
+  return TrainingState(
+      policy_params=policy_params, target_policy_params=policy_params,
+      critic_params=critic_params, target_critic_params=critic_params, dual_params=duals,
+      policy_opt_state=optimizers.policy.init(policy_params),
+      critic_opt_state=optimizers.critic.init(critic_params),
+      dual_opt_state=optimizers.dual.init(duals),
+      key=key, steps=jnp.zeros((), jnp.int32), skipped_steps=jnp.zeros((), jnp.int32))
+
+
+def _sample(distribution, key, num_samples: int):
+  """[N, ...] samples."""
+  return jax.vmap(distribution.sample)(jax.random.split(key, num_samples))
+
+
+def _critic_on_samples(networks, params, obs, actions):
+  """obs [S, O], actions [N, S, D] -> Q [N, S]."""
+  return networks.critic.apply(params, jnp.broadcast_to(obs, actions.shape[:2] + obs.shape[1:]),
+                               actions)
+
+
+def critic_targets(networks: MPONetworks, config: MPOConfig, state: TrainingState,
+                   batch: SequenceBatch, target_policy, sampled_q):
+  """[B, T-1] Retrace or n-step targets from the target networks (no gradient).
+
+  target_policy: the target policy at the S flattened states; sampled_q [N, S]: the target
+  critic at its samples (the first M of them estimate V).
+  """
+  b, t = batch.reward.shape
+  v = jnp.mean(sampled_q[:config.num_bootstrap_samples], axis=0).reshape(b, t)
+  discount = config.discount * batch.discount
+  if config.critic_type == "n_step":
+    return jax.vmap(critic_lib.n_step_targets)(batch.reward, discount, v, batch.mask)
+  flat_obs = batch.observation.reshape(b * t, -1)
+  flat_action = batch.action.reshape(b * t, -1)
+  q = networks.critic.apply(state.target_critic_params, flat_obs, flat_action).reshape(b, t)
+  log_pi = target_policy.log_prob(flat_action).reshape(b, t)
+  # Dummy and padding steps hold zero actions, which need not be atoms: keep their NaN out.
+  real = batch.mask > 0
+  log_pi = jnp.where(real, log_pi, 0.0)
+  log_mu = jnp.where(real, batch.log_prob, 0.0)
+  return jax.vmap(functools.partial(critic_lib.retrace_targets, lambda_=config.retrace_lambda))(
+      batch.reward, discount, q, v, log_pi, log_mu, batch.mask)
+
+
+def critic_loss(critic_params, networks: MPONetworks, batch: SequenceBatch, targets):
+  """0.5·mean (Q(o_t, a_t) − G_t)² over real steps t < T-1."""
+  q = networks.critic.apply(critic_params, batch.observation[:, :-1], batch.action[:, :-1])
+  mask = batch.mask[:, :-1]
+  loss = 0.5 * jnp.sum(mask * jnp.square(q - jax.lax.stop_gradient(targets)))
+  loss = loss / jnp.maximum(jnp.sum(mask), 1.0)
+  return loss, mpo.masked_mean(q.reshape(-1), mask.reshape(-1))
+
+
+def policy_loss(policy_params, dual_params, networks: MPONetworks, config: MPOConfig, obs,
+                mask, target_policy, actions, sampled_q):
+  """E-step and M-step at S states. obs [S, O], mask [S], actions [N, S, D], sampled_q [N, S]."""
+  online = networks.policy.apply(policy_params, obs)
+  duals = jax.tree_util.tree_map(mpo.positive, dual_params)
+  e = mpo.e_step(sampled_q, duals["temperature"], config.epsilon, mask)
+  weights, dual_loss = e.weights, e.temperature_loss
+  metrics = {"dual/temperature": duals["temperature"], "kl/nonparametric": e.kl_nonparametric}
+  if "penalty_temperature" in duals:
+    penalty = mpo.e_step(distributions.out_of_bounds_penalty(actions),
+                         duals["penalty_temperature"], config.epsilon_penalty, mask)
+    weights = weights + penalty.weights
+    dual_loss = dual_loss + penalty.temperature_loss
+    metrics["dual/penalty_temperature"] = duals["penalty_temperature"]
+  constraints = mpo.decoupled_constraints(
+      online, target_policy, epsilon_mean=config.epsilon_mean,
+      epsilon_stddev=config.epsilon_stddev, epsilon_categorical=config.epsilon_categorical)
+  m = mpo.m_step(constraints, target_policy, actions, weights, duals,
+                 per_dim=config.per_dim_constraining, mask=mask)
+  for c in constraints:
+    metrics[f"dual/{c.dual}"] = jnp.mean(duals[c.dual])
+    metrics[f"kl/{c.name}"] = jnp.mean(m.kl[c.name])
+  metrics.update({
+      "loss/policy": m.policy_loss,
+      "loss/nll": m.nll,
+      "loss/dual": m.dual_loss + dual_loss,
+      "policy/entropy": mpo.masked_mean(online.entropy(), mask),
+      "policy/saturation": mpo.masked_mean(online.saturation(), mask),
+  })
+  if isinstance(online, distributions.DiagonalGaussian):
+    metrics["policy/stddev"] = mpo.masked_mean(jnp.mean(online.stddev, -1), mask)
+  return m.policy_loss + m.dual_loss + dual_loss, metrics
+
+
+def _all_finite(tree) -> jax.Array:
+  leaves = jax.tree_util.tree_leaves(tree)
+  return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+def sgd_step(networks: MPONetworks, config: MPOConfig, optimizers: Optimizers,
+             state: TrainingState, batch: SequenceBatch):
+  """One MPO update of critic, policy and duals: (state, batch) -> (state, metrics)."""
+  key, sample_key = jax.random.split(state.key)
+  b, t = batch.reward.shape
+  obs = batch.observation.reshape(b * t, -1)
+  mask = batch.mask.reshape(b * t)
+
+  # Target policy and target critic at N samples per state: shared by the E-step and the
+  # critic's bootstrap values.
+  target_policy = networks.policy.apply(state.target_policy_params, obs)
+  actions = _sample(target_policy, sample_key, config.num_samples)               # [N, S, D]
+  sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
+
+  targets = critic_targets(networks, config, state, batch, target_policy, sampled_q)
+  (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
+      state.critic_params, networks, batch, targets)
+  (_, p_metrics), (p_grads, d_grads) = jax.value_and_grad(
+      policy_loss, argnums=(0, 1), has_aux=True)(
+          state.policy_params, state.dual_params, networks, config, obs, mask, target_policy,
+          actions, sampled_q)
+
+  c_updates, critic_opt = optimizers.critic.update(c_grads, state.critic_opt_state)
+  p_updates, policy_opt = optimizers.policy.update(p_grads, state.policy_opt_state)
+  d_updates, dual_opt = optimizers.dual.update(d_grads, state.dual_opt_state)
+  critic_params = optax.apply_updates(state.critic_params, c_updates)
+  policy_params = optax.apply_updates(state.policy_params, p_updates)
+  dual_params = mpo.clip_duals(optax.apply_updates(state.dual_params, d_updates))
+
+  steps = state.steps + 1
+  update_targets = steps % config.target_update_period == 0
+  pick = lambda new, old: jax.tree_util.tree_map(
+      lambda n, o: jnp.where(update_targets, n, o), new, old)
+  candidate = TrainingState(
+      policy_params=policy_params,
+      target_policy_params=pick(policy_params, state.target_policy_params),
+      critic_params=critic_params,
+      target_critic_params=pick(critic_params, state.target_critic_params),
+      dual_params=dual_params, policy_opt_state=policy_opt, critic_opt_state=critic_opt,
+      dual_opt_state=dual_opt, key=key, steps=steps, skipped_steps=state.skipped_steps)
+
+  # A non-finite loss or gradient skips the whole update: parameters stay as they were.
+  finite = _all_finite((c_loss, p_metrics["loss/policy"], c_grads, p_grads, d_grads))
+  skipped = state._replace(key=key, steps=steps, skipped_steps=state.skipped_steps + 1)
+  new_state = jax.tree_util.tree_map(lambda n, o: jnp.where(finite, n, o), candidate, skipped)
+
+  metrics = dict(p_metrics)
+  metrics.update({
+      "loss/critic": c_loss,
+      "q/mean": q_mean,
+      "q/target_mean": mpo.masked_mean(targets.reshape(-1), batch.mask[:, :-1].reshape(-1)),
+      "grad_norm/critic": optax.global_norm(c_grads),
+      "grad_norm/policy": optax.global_norm(p_grads),
+      "learner/skipped_steps": new_state.skipped_steps,
+  })
+  return new_state, metrics
+
+
+def fused_sgd_steps(networks, config, optimizers, state, batches: SequenceBatch):
+  """K steps under one `lax.scan`; batches carry a leading axis K. Metrics are K-step means,
+  except the skipped-step count (the latest)."""
+  step = functools.partial(sgd_step, networks, config, optimizers)
+  state, metrics = jax.lax.scan(step, state, batches)
+  skipped = metrics.pop("learner/skipped_steps")[-1]
+  metrics = jax.tree_util.tree_map(jnp.mean, metrics)
+  metrics["learner/skipped_steps"] = skipped
+  return state, metrics
+
+
+class Learner:
+  """Pulls batches from an iterator and applies MPO updates.
+
+  iterator: yields `SequenceBatch`es (with a leading axis of `config.steps_per_update` when
+  that is above 1). logger: anything with `write(dict)`; counter: anything with
+  `increment(**counts) -> dict` (Acme's `Counter`).
+  """
+
+  def __init__(self, networks: MPONetworks, config: MPOConfig, iterator: Iterator, *,
+               seed: int = 0, logger=None, counter=None):
+    self._networks = networks
+    self._config = config
+    self._iterator = iterator
+    self._logger = logger
+    self._counter = counter
+    optimizers = make_optimizers(config)
+    self._state = init_training_state(networks, config, optimizers, jax.random.PRNGKey(seed))
+    step = fused_sgd_steps if config.steps_per_update > 1 else sgd_step
+    self._sgd = jax.jit(functools.partial(step, networks, config, optimizers))
+    self._last_time: Optional[float] = None
+
+  def step(self):
+    batch = next(self._iterator)
+    self._state, metrics = self._sgd(self._state, batch)
+    metrics = jax.device_get(metrics)
+    now = time.time()
+    k = self._config.steps_per_update
+    if self._last_time is not None:
+      metrics["learner/sgd_steps_per_second"] = k / max(now - self._last_time, 1e-9)
+    self._last_time = now
+    if self._counter is not None:
+      metrics.update(self._counter.increment(learner_steps=k))
+    if self._logger is not None:
+      self._logger.write({name: float(np.asarray(v)) for name, v in metrics.items()})
+    return metrics
+
+  def get_variables(self, names: Sequence[str]) -> list:
+    variables = {"policy": self._state.policy_params, "critic": self._state.critic_params}
+    unknown = [n for n in names if n not in variables]
+    if unknown:
+      raise KeyError(f"unknown variables {unknown}; this learner has {sorted(variables)}")
+    return [variables[n] for n in names]
+
+  @property
+  def state(self) -> TrainingState:
+    return self._state
+
+  def save(self) -> TrainingState:
+    return self._state
+
+  def restore(self, state: TrainingState):
+    self._state = jax.tree_util.tree_map(jnp.asarray, state)

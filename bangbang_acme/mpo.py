@@ -1,0 +1,135 @@
+"""MPO policy improvement (Abdolmaleki et al. 2018) as pure functions: E-step and decoupled M-step.
+
+Shape key: N action samples per state, B states, D action dimensions.
+
+E-step: sample N actions per state from the target policy, score them with the target critic, and
+form the non-parametric policy q(a|s) ∝ π_target(a|s) exp(Q(s, a)/η). On samples its weights are
+softmax(Q/η) over N; the temperature η minimises the dual η·ε + η·mean_B(logsumexp_N(Q/η) − log N).
+
+M-step: fit the online policy to those weighted samples (weighted log-likelihood) under KL
+constraints KL(π_target || π_online) < ε_k, enforced by Lagrange multipliers α_k. For the Gaussian
+the constraint is decoupled (mean and stddev each against their own ε); for the categorical heads
+one KL over the atoms' probabilities with ε = 0.1 (the paper's bound for non-Gaussian parameters).
+Each constraint can be per action dimension (α and the KL of shape [D]) or on the sum over D.
+
+Duals are unconstrained raw parameters made positive by `positive` (softplus + floor).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Union
+
+import jax
+import jax.numpy as jnp
+
+from bangbang_acme.distributions import DiagonalGaussian, FactorisedCategorical
+
+Distribution = Union[DiagonalGaussian, FactorisedCategorical]
+
+# Duals never go below this (their raw parameters are clipped at the matching value).
+MIN_DUAL = 1e-8
+MIN_RAW_DUAL = -18.0
+
+
+def positive(raw):
+  return jax.nn.softplus(raw) + MIN_DUAL
+
+
+def raw_for(value):
+  """The raw parameter whose `positive` is `value` (value > MIN_DUAL)."""
+  value = jnp.asarray(value, jnp.float32) - MIN_DUAL
+  return jnp.where(value > 20.0, value, jnp.log(jnp.expm1(value)))
+
+
+def masked_mean(x, mask, axis=-1):
+  """Mean of x over `axis` where mask is 1 (mask broadcasts against x)."""
+  mask = jnp.broadcast_to(mask, x.shape)
+  return jnp.sum(x * mask, axis=axis) / jnp.maximum(jnp.sum(mask, axis=axis), 1.0)
+
+
+class EStep(NamedTuple):
+  weights: jax.Array           # [N, B], no gradient
+  temperature_loss: jax.Array  # []
+  kl_nonparametric: jax.Array  # [] KL(q || π_target) on samples, ≈ ε at the dual's optimum
+
+
+def e_step(q_values, temperature, epsilon, mask=None) -> EStep:
+  """q_values [N, B] (no gradient flows into them), temperature [] positive, mask [B] or None."""
+  num_samples = q_values.shape[0]
+  mask = jnp.ones(q_values.shape[1:]) if mask is None else mask
+  tempered = jax.lax.stop_gradient(q_values) / temperature
+  logsumexp = jax.scipy.special.logsumexp(tempered, axis=0)                      # [B]
+  loss = temperature * epsilon + temperature * (logsumexp - jnp.log(num_samples))
+  weights = jax.lax.stop_gradient(jax.nn.softmax(tempered, axis=0))
+  kl = jnp.sum(weights * jnp.log(num_samples * weights + 1e-30), axis=0)        # [B]
+  return EStep(weights, masked_mean(loss, mask), masked_mean(kl, mask))
+
+
+class Constraint(NamedTuple):
+  """One KL-constrained part of the M-step: `fitted` is the online policy with the parameters
+  that this constraint does not cover taken from the target."""
+  name: str
+  fitted: Distribution
+  epsilon: float
+  dual: str  # key in the dual parameters
+
+
+def decoupled_constraints(online: Distribution, target: Distribution, *, epsilon_mean: float,
+                          epsilon_stddev: float, epsilon_categorical: float) -> list[Constraint]:
+  if isinstance(online, DiagonalGaussian):
+    return [Constraint("mean", DiagonalGaussian(online.mean, target.stddev), epsilon_mean,
+                       "alpha_mean"),
+            Constraint("stddev", DiagonalGaussian(target.mean, online.stddev), epsilon_stddev,
+                       "alpha_stddev")]
+  return [Constraint("categorical", online, epsilon_categorical, "alpha")]
+
+
+class MStep(NamedTuple):
+  policy_loss: jax.Array  # [] weighted NLL + α·KL (α without gradient)
+  dual_loss: jax.Array    # [] Σ α·(ε − KL) (KL without gradient)
+  kl: dict                # name -> [D] or [] mean KL(target || fitted)
+  nll: jax.Array          # [] weighted negative log-likelihood, summed over the constraints
+
+
+def m_step(constraints: list[Constraint], target: Distribution, actions, weights, alphas: dict,
+           *, per_dim: bool, mask=None) -> MStep:
+  """actions [N, B, D] sampled from the target; weights [N, B] summing to one over N (or to the
+  number of objectives, e.g. with the out-of-bounds penalty); alphas: name -> positive dual;
+  mask [B] or None."""
+  mask = jnp.ones(weights.shape[1:]) if mask is None else mask
+  policy_loss = dual_loss = nll = 0.0
+  kls = {}
+  for c in constraints:
+    log_prob = c.fitted.log_prob(actions)                                      # [N, B]
+    part_nll = -masked_mean(jnp.sum(weights * log_prob, axis=0), mask)
+    kl = target.kl_per_dim(c.fitted)                                           # [B, D]
+    if per_dim:
+      kl = masked_mean(kl, mask[:, None], axis=0)                              # [D]
+    else:
+      kl = masked_mean(jnp.sum(kl, axis=-1), mask)                             # []
+    alpha = alphas[c.dual]
+    policy_loss += part_nll + jnp.sum(jax.lax.stop_gradient(alpha) * kl)
+    dual_loss += jnp.sum(alpha * (c.epsilon - jax.lax.stop_gradient(kl)))
+    nll += part_nll
+    kls[c.name] = kl
+  return MStep(policy_loss, dual_loss, kls, nll)
+
+
+def init_duals(head_is_gaussian: bool, num_dims: int, *, per_dim: bool,
+               temperature: float = 10.0, alpha_mean: float = 10.0,
+               alpha_stddev: float = 1000.0, alpha_categorical: float = 10.0,
+               action_penalty: bool = False, penalty_temperature: float = 10.0) -> dict:
+  """Raw dual parameters. Large initial α keep the first updates small until the duals adapt."""
+  shape = (num_dims,) if per_dim else ()
+  full = lambda v: jnp.full(shape, raw_for(v), jnp.float32)
+  duals = {"temperature": raw_for(temperature)}
+  if head_is_gaussian:
+    duals.update(alpha_mean=full(alpha_mean), alpha_stddev=full(alpha_stddev))
+    if action_penalty:
+      duals["penalty_temperature"] = raw_for(penalty_temperature)
+  else:
+    duals["alpha"] = full(alpha_categorical)
+  return duals
+
+
+def clip_duals(raw: dict) -> dict:
+  return jax.tree_util.tree_map(lambda x: jnp.maximum(x, MIN_RAW_DUAL), raw)
