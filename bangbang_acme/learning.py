@@ -94,25 +94,20 @@ def _critic_on_samples(networks, params, obs, actions):
 
 
 def critic_targets(networks: MPONetworks, config: MPOConfig, state: TrainingState,
-                   batch: SequenceBatch, target_policy, sampled_q):
+                   batch: SequenceBatch, log_pi, sampled_q):
   """[B, T-1] Retrace or n-step targets from the target networks (no gradient).
 
-  target_policy: the target policy at the S flattened states; sampled_q [N, S]: the target
-  critic at its samples (the first M of them estimate V).
+  log_pi [B, T]: the target policy's log-probabilities of the batch's actions (0 where the step
+  is not real); sampled_q [N, S]: the target critic at the target policy's samples at the S
+  flattened states (the first M of them estimate V).
   """
   b, t = batch.reward.shape
   v = jnp.mean(sampled_q[:config.num_bootstrap_samples], axis=0).reshape(b, t)
   discount = config.discount * batch.discount
   if config.critic_type == "n_step":
     return jax.vmap(critic_lib.n_step_targets)(batch.reward, discount, v, batch.mask)
-  flat_obs = batch.observation.reshape(b * t, -1)
-  flat_action = batch.action.reshape(b * t, -1)
-  q = networks.critic.apply(state.target_critic_params, flat_obs, flat_action).reshape(b, t)
-  log_pi = target_policy.log_prob(flat_action).reshape(b, t)
-  # Dummy and padding steps hold zero actions, which need not be atoms: keep their NaN out.
-  real = batch.mask > 0
-  log_pi = jnp.where(real, log_pi, 0.0)
-  log_mu = jnp.where(real, batch.log_prob, 0.0)
+  q = networks.critic.apply(state.target_critic_params, batch.observation, batch.action)
+  log_mu = jnp.where(batch.mask > 0, batch.log_prob, 0.0)
   return jax.vmap(functools.partial(critic_lib.retrace_targets, lambda_=config.retrace_lambda))(
       batch.reward, discount, q, v, log_pi, log_mu, batch.mask)
 
@@ -179,7 +174,11 @@ def sgd_step(networks: MPONetworks, config: MPOConfig, optimizers: Optimizers,
   actions = _sample(target_policy, sample_key, config.num_samples)               # [N, S, D]
   sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
 
-  targets = critic_targets(networks, config, state, batch, target_policy, sampled_q)
+  # Dummy and padding steps hold zero actions, which need not be atoms: keep their NaN out. A
+  # real step's NaN (an action that is not an atom of a categorical head) skips the update.
+  log_pi = target_policy.log_prob(batch.action.reshape(b * t, -1)).reshape(b, t)
+  log_pi = jnp.where(batch.mask > 0, log_pi, 0.0)
+  targets = critic_targets(networks, config, state, batch, log_pi, sampled_q)
   (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
       state.critic_params, networks, batch, targets)
   (_, p_metrics), (p_grads, d_grads) = jax.value_and_grad(
@@ -207,7 +206,7 @@ def sgd_step(networks: MPONetworks, config: MPOConfig, optimizers: Optimizers,
       dual_opt_state=dual_opt, key=key, steps=steps, skipped_steps=state.skipped_steps)
 
   # A non-finite loss or gradient skips the whole update: parameters stay as they were.
-  finite = _all_finite((c_loss, p_metrics["loss/policy"], c_grads, p_grads, d_grads))
+  finite = _all_finite((log_pi, c_loss, p_metrics["loss/policy"], c_grads, p_grads, d_grads))
   skipped = state._replace(key=key, steps=steps, skipped_steps=state.skipped_steps + 1)
   new_state = jax.tree_util.tree_map(lambda n, o: jnp.where(finite, n, o), candidate, skipped)
 

@@ -1,0 +1,179 @@
+"""The learner on fixed batches: finite losses, moving parameters, duals that move the right way,
+skipped non-finite steps, periodic target updates, and bit-identical save/restore."""
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bangbang_acme import learning, mpo
+from bangbang_acme.config import MPOConfig
+from bangbang_acme.networks import PolicyHead, make_networks
+
+HEADS = ["gaussian", "bang_bang", "bang_off_bang", "categorical:5"]
+B, T, O, D = 8, 4, 3, 2
+
+
+def make(head, **config):
+  networks = make_networks(-np.ones(D), np.ones(D), O, PolicyHead.parse(head),
+                           policy_layer_sizes=(32, 32), critic_layer_sizes=(32, 32))
+  return networks, MPOConfig(batch_size=B, sequence_length=T, num_samples=8,
+                             num_bootstrap_samples=8, **config)
+
+
+def fixed_batch(head, seed=0):
+  rng = np.random.default_rng(seed)
+  if head == "gaussian":
+    action = rng.uniform(-1, 1, (B, T, D))
+  else:
+    k = PolicyHead.parse(head).num_atoms
+    action = rng.choice(np.linspace(-1, 1, k), (B, T, D))
+  mask = np.ones((B, T))
+  mask[0, -1] = 0.0  # one dummy step at an episode end
+  return learning.SequenceBatch(
+      observation=rng.normal(size=(B, T, O)).astype(np.float32),
+      action=action.astype(np.float32),
+      reward=rng.normal(size=(B, T)).astype(np.float32),
+      discount=np.ones((B, T), np.float32),
+      log_prob=np.full((B, T), -1.0, np.float32),
+      mask=mask.astype(np.float32))
+
+
+def tree_equal(a, b):
+  return all(np.array_equal(x, y) for x, y in
+             zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
+
+
+@pytest.mark.parametrize("head", HEADS)
+def test_losses_finite_and_parameters_change(head):
+  networks, config = make(head)
+  learner = learning.Learner(networks, config, itertools.repeat(fixed_batch(head)))
+  before = learner.save()
+  for _ in range(3):
+    metrics = learner.step()
+  for name in ("loss/critic", "loss/policy", "dual/temperature", "q/mean", "policy/entropy",
+               "policy/saturation"):
+    assert np.isfinite(metrics[name]), name
+  assert metrics["learner/skipped_steps"] == 0
+  after = learner.save()
+  assert not tree_equal(before.policy_params, after.policy_params)
+  assert not tree_equal(before.critic_params, after.critic_params)
+  assert not tree_equal(before.dual_params, after.dual_params)
+  kl_names = ["kl/mean", "kl/stddev"] if head == "gaussian" else ["kl/categorical"]
+  assert all(name in metrics for name in kl_names)
+  if head == "bang_bang":
+    assert metrics["policy/saturation"] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("head", ["gaussian", "bang_bang"])
+def test_duals_move_towards_their_constraints(head):
+  networks, config = make(head)
+  optimizers = learning.make_optimizers(config)
+  state = learning.init_training_state(networks, config, optimizers, jax.random.PRNGKey(0))
+  step = jax.jit(lambda s, b: learning.sgd_step(networks, config, optimizers, s, b))
+  batch = fixed_batch(head)
+  names = ["alpha_mean", "alpha_stddev"] if head == "gaussian" else ["alpha"]
+
+  # Online == target: every KL is 0 < ε, and a hot temperature gives uniform weights (KL ~ 0):
+  # all duals decrease.
+  new, _ = step(state, batch)
+  for name in ["temperature"] + names:
+    assert np.all(new.dual_params[name] < state.dual_params[name]), name
+
+  # A cold temperature (weights near one-hot, KL > ε) increases.
+  cold = state._replace(dual_params=dict(state.dual_params, temperature=mpo.raw_for(1e-4)))
+  new, metrics = step(cold, batch)
+  assert metrics["kl/nonparametric"] > config.epsilon
+  assert float(new.dual_params["temperature"]) > float(cold.dual_params["temperature"])
+
+  # A target far from the online policy (KL > ε): the α increase.
+  noisy = jax.tree_util.tree_map(
+      lambda x: x + 3.0 * jax.random.normal(jax.random.PRNGKey(1), x.shape), state.policy_params)
+  far = state._replace(target_policy_params=noisy)
+  new, metrics = step(far, batch)
+  for name in names:
+    kl = metrics[f"kl/{name.replace('alpha_', '') if head == 'gaussian' else 'categorical'}"]
+    epsilon = {"alpha_mean": config.epsilon_mean, "alpha_stddev": config.epsilon_stddev,
+               "alpha": config.epsilon_categorical}[name]
+    assert kl > epsilon, name
+    assert np.all(new.dual_params[name] > far.dual_params[name]), name
+
+
+def test_non_finite_batch_is_skipped_and_parameters_stay_finite():
+  networks, config = make("gaussian")
+  good = fixed_batch("gaussian")
+  bad = good._replace(reward=good.reward.copy())
+  bad.reward[0, 0] = np.nan
+  learner = learning.Learner(networks, config, iter([good, bad, good]))
+  learner.step()
+  before = learner.save()
+  metrics = learner.step()
+  after = learner.save()
+  assert metrics["learner/skipped_steps"] == 1
+  assert tree_equal(before.policy_params, after.policy_params)
+  assert tree_equal(before.critic_params, after.critic_params)
+  assert int(after.steps) == int(before.steps) + 1
+  metrics = learner.step()
+  assert metrics["learner/skipped_steps"] == 1
+  assert all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(learner.save()))
+
+
+def test_non_atom_action_for_a_categorical_head_is_skipped():
+  networks, config = make("bang_bang")
+  batch = fixed_batch("bang_bang")
+  batch.action[0, 1, 0] = 0.3  # not an atom of {-1, 1}
+  learner = learning.Learner(networks, config, itertools.repeat(batch))
+  assert learner.step()["learner/skipped_steps"] == 1
+
+
+def test_target_networks_update_every_period():
+  networks, config = make("bang_bang", target_update_period=3)
+  learner = learning.Learner(networks, config, itertools.repeat(fixed_batch("bang_bang")))
+  initial = learner.save().policy_params
+  for _ in range(2):
+    learner.step()
+  assert tree_equal(learner.save().target_policy_params, initial)
+  learner.step()
+  state = learner.save()
+  assert tree_equal(state.target_policy_params, state.policy_params)
+  assert tree_equal(state.target_critic_params, state.critic_params)
+
+
+def test_save_restore_is_bit_identical_and_continues_identically():
+  networks, config = make("gaussian")
+  batch = fixed_batch("gaussian")
+  a = learning.Learner(networks, config, itertools.repeat(batch), seed=1)
+  for _ in range(4):
+    a.step()
+  saved = jax.device_get(a.save())
+  b = learning.Learner(networks, config, itertools.repeat(batch), seed=2)
+  b.restore(saved)
+  assert tree_equal(b.save(), saved)  # parameters, targets, duals, optimiser states, key, steps
+  a.step()
+  b.step()
+  assert tree_equal(a.save(), b.save())
+
+
+def test_fused_scan_steps_match_single_steps():
+  networks, config = make("bang_bang")
+  fused_config = MPOConfig(**{**config.__dict__, "steps_per_update": 3})
+  batch = fixed_batch("bang_bang")
+  single = learning.Learner(networks, config, itertools.repeat(batch))
+  stacked = jax.tree_util.tree_map(lambda x: np.stack([x] * 3), batch)
+  fused = learning.Learner(networks, fused_config, itertools.repeat(stacked))
+  for _ in range(3):
+    single.step()
+  fused.step()
+  for x, y in zip(jax.tree_util.tree_leaves(single.save()), jax.tree_util.tree_leaves(fused.save())):
+    np.testing.assert_allclose(x, y, rtol=2e-5, atol=1e-6)
+  assert int(fused.save().steps) == 3
+
+
+def test_get_variables():
+  networks, config = make("bang_bang")
+  learner = learning.Learner(networks, config, iter([]))
+  policy, = learner.get_variables(["policy"])
+  assert tree_equal(policy, learner.save().policy_params)
+  with pytest.raises(KeyError, match="unknown variables"):
+    learner.get_variables(["value"])
