@@ -19,6 +19,7 @@ CORE = [
     "dm-tree>=0.1.8",
     "dm_control>=1.0.16",
     "absl-py",
+    'tomli>=2; python_version < "3.11"',
 ]
 
 # Replay, actors and the Launchpad program. Pinned as in requirements/lock.txt (see its README).
@@ -40,6 +41,7 @@ setuptools.setup(
     python_requires=">=3.10",
     install_requires=CORE,
     extras_require={"distributed": [f'{r}; python_version == "3.10"' for r in DISTRIBUTED]},
+    entry_points={"console_scripts": ["bangbang-train = bangbang_acme.cli:main"]},
     classifiers=[
         "Programming Language :: Python :: 3.10",
         "Topic :: Scientific/Engineering :: Artificial Intelligence",

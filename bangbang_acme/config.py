@@ -1,4 +1,4 @@
-"""Hyper-parameters of the MPO learner. Defaults after Acme's MPO and the paper."""
+"""Hyper-parameters of the MPO learner and of replay. Defaults after Acme's MPO and the paper."""
 from __future__ import annotations
 
 import dataclasses
@@ -53,5 +53,36 @@ class MPOConfig:
                  "epsilon_penalty"):
       if getattr(self, name) <= 0:
         raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+    if self.num_bootstrap_samples > self.num_samples:
+      raise ValueError(f"num_bootstrap_samples ({self.num_bootstrap_samples}) reuses the E-step's "
+                       f"samples, so it must be <= num_samples ({self.num_samples})")
     if not 0.0 <= self.discount <= 1.0 or not 0.0 <= self.retrace_lambda <= 1.0:
       raise ValueError("discount and retrace_lambda must be in [0, 1]")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig:
+  max_replay_size: int = 1_000_000   # FIFO: oldest items removed first
+  min_replay_size: int = 1_000       # items before the first sample
+  samples_per_insert: float = 32.0   # each item sampled this often on average
+  error_buffer: float = 0.0          # rate-limiter slack in samples; 0 = derived (see below)
+  sequence_period: int = 0           # steps between sequence starts; 0 = sequence_length - 1
+  prefetch_size: int = 2             # batches the dataset samples ahead
+
+  def __post_init__(self):
+    if self.min_replay_size < 1 or self.max_replay_size < self.min_replay_size:
+      raise ValueError(f"need 1 <= min_replay_size <= max_replay_size, got "
+                       f"{self.min_replay_size} and {self.max_replay_size}")
+    if self.samples_per_insert <= 0:
+      raise ValueError(f"samples_per_insert must be > 0, got {self.samples_per_insert}")
+
+  def rate_limiter_buffer(self, batch_size: int) -> float:
+    """Slack (in samples) so that the prefetching dataset never deadlocks a single-process loop:
+    at least the samples in flight ((prefetch + 1) batches) plus one batch."""
+    needed = (self.prefetch_size + 2) * batch_size
+    if self.error_buffer and self.error_buffer < needed:
+      raise ValueError(
+          f"replay error_buffer {self.error_buffer} is too small for batch_size {batch_size} "
+          f"with prefetch_size {self.prefetch_size}: it must be >= {needed} "
+          "((prefetch_size + 2) * batch_size), or 0 to derive it")
+    return self.error_buffer or max(needed, self.samples_per_insert * 10)

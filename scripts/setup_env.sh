@@ -65,7 +65,6 @@ pip_install() {
   "$VENV/bin/python" -m pip --disable-pip-version-check -q install --no-deps "$@" 2>&1 \
     | { grep -v -e "is ignored: it is neither a file nor a directory" -e "DEPRECATION: dm-acme" || true; }
 }
-pip_install wheel==0.48.0
 pip_install -r "$LOCK"
 pip_install -r "$TEST_LOCK"
 pip_install --no-build-isolation -e .

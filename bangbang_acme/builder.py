@@ -1,0 +1,62 @@
+"""The builder: the one place that turns an `ExperimentConfig` into objects.
+
+Environments, networks, replay tables, adder, dataset iterator, learner, actor and evaluator are
+made here for the single-process runner and (later) for the Launchpad program alike.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from bangbang_acme import acting, learning, networks as networks_lib
+from bangbang_acme.environments import make_environment
+from bangbang_acme.experiment import ExperimentConfig
+
+# The evaluator's environment seeds differ from every actor's.
+EVALUATION_SEED_OFFSET = 1_000_003
+
+
+def make_env(config: ExperimentConfig, seed_offset: int = 0):
+  return make_environment(config.task, seed=config.seed + seed_offset,
+                          options=config.environment)
+
+
+def make_networks(config: ExperimentConfig, environment) -> networks_lib.MPONetworks:
+  spec = environment.action_spec()
+  return networks_lib.make_networks(
+      np.broadcast_to(spec.minimum, spec.shape), np.broadcast_to(spec.maximum, spec.shape),
+      environment.observation_spec().shape[0], config.head,
+      policy_layer_sizes=config.network.policy_layer_sizes,
+      critic_layer_sizes=config.network.critic_layer_sizes,
+      init_scale=config.network.init_scale, min_scale=config.network.min_scale)
+
+
+def make_tables(config: ExperimentConfig, environment):
+  from bangbang_acme import replay
+  return replay.make_tables(replay.environment_spec(environment), config.replay,
+                            config.mpo.sequence_length, config.mpo.batch_size)
+
+
+def make_adder(config: ExperimentConfig, client):
+  from bangbang_acme import replay
+  return replay.make_adder(client, config.mpo.sequence_length, config.replay)
+
+
+def make_iterator(config: ExperimentConfig, server_address: str):
+  from bangbang_acme import replay
+  return replay.BatchIterator(server_address, config.mpo.batch_size, config.replay.prefetch_size,
+                              config.mpo.steps_per_update)
+
+
+def make_learner(config: ExperimentConfig, networks, iterator, logger=None, counter=None):
+  return learning.Learner(networks, config.mpo, iterator, seed=config.seed, logger=logger,
+                          counter=counter)
+
+
+def make_actor(config: ExperimentConfig, networks, variable_source, adder, actor_id: int = 0):
+  return acting.Actor(networks, variable_source, seed=config.seed * 7919 + actor_id + 1,
+                      adder=adder, variable_update_period=config.variable_update_period)
+
+
+def make_evaluator_actor(config: ExperimentConfig, networks, variable_source):
+  return acting.Actor(networks, variable_source, seed=config.seed + EVALUATION_SEED_OFFSET,
+                      evaluation=True, variable_update_period=1)

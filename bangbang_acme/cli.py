@@ -1,0 +1,68 @@
+"""`bangbang-train`: train MPO on a dm_control task in one process (see --help)."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from bangbang_acme import _quiet  # noqa: F401
+
+
+def parse_args(argv=None):
+  parser = argparse.ArgumentParser(
+      prog="bangbang-train", description="Train MPO (Gaussian or bang-bang policies) on a "
+      "DeepMind Control Suite task, everything in one process with a local Reverb server.")
+  parser.add_argument("--config", help="TOML file, e.g. configs/cartpole_swingup.toml")
+  parser.add_argument("--task", help="domain:task, e.g. cartpole:swingup")
+  parser.add_argument("--policy", help="gaussian | bang_bang | bang_off_bang | categorical:K")
+  parser.add_argument("--seed", type=int)
+  parser.add_argument("--num_env_steps", type=int, help="total agent steps")
+  parser.add_argument("--eval_every", type=int, help="env steps between evaluations")
+  parser.add_argument("--eval_episodes", type=int)
+  parser.add_argument("--run_dir", help="where config, logs and checkpoints go "
+                      "(default runs/<task>-<policy>-<seed>-<time>)")
+  parser.add_argument("--resume", action="store_true", help="continue the run in --run_dir "
+                      "from its newest good checkpoint")
+  parser.add_argument("--checkpoint_minutes", type=float, default=10.0)
+  parser.add_argument("--set", dest="overrides", action="append", default=[],
+                      metavar="KEY=VALUE", help="override a config key, e.g. "
+                      "--set mpo.batch_size=64 --set environment.action_repeat=2")
+  return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+  args = parse_args(argv)
+  from bangbang_acme.experiment import load_config
+  fields = {k: getattr(args, k) for k in ("task", "policy", "seed", "num_env_steps",
+                                           "eval_every", "eval_episodes")
+            if getattr(args, k) is not None}
+  try:
+    config = load_config(args.config, args.overrides, **fields)
+    from bangbang_acme.environments import parse_task
+    parse_task(config.task)
+  except ValueError as e:
+    print(f"bangbang-train: error: {e}", file=sys.stderr)
+    return 2
+  if args.resume and not args.run_dir:
+    print("bangbang-train: error: --resume needs the --run_dir of the run to continue",
+          file=sys.stderr)
+    return 2
+  run_dir = args.run_dir or os.path.join(
+      "runs", f"{config.task.replace(':', '_')}-{config.head.name.replace(':', '')}"
+      f"-{config.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
+  from bangbang_acme import checkpoint, local
+  try:
+    result = local.run(config, run_dir, resume=args.resume,
+                       checkpoint_minutes=args.checkpoint_minutes)
+  except (checkpoint.CheckpointError, FileExistsError) as e:
+    print(f"bangbang-train: error: {e}", file=sys.stderr)
+    return 2
+  print(f"done: {result['env_steps']} env steps, {result['learner_steps']} learner steps, "
+        f"eval return {result['eval_return_mean']:.1f} ± {result['eval_return_std']:.1f}, "
+        f"{result['wall_seconds']:.0f} s; run directory {run_dir}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

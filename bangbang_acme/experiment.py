@@ -1,0 +1,129 @@
+"""The experiment config: one typed dataclass of typed parts, loaded from TOML plus overrides.
+
+`load_config('configs/cartpole_swingup.toml', ['mpo.batch_size=64'])` starts from the defaults
+below, applies the file (which names only what differs), then the overrides. An unknown key or a
+value of the wrong type is a ValueError that lists the valid keys.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+from typing import Optional, Sequence
+
+try:
+  import tomllib
+except ImportError:  # Python 3.10
+  import tomli as tomllib
+
+from bangbang_acme.config import MPOConfig, ReplayConfig
+from bangbang_acme.environments.suite import EnvironmentOptions
+from bangbang_acme.networks import PolicyHead
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+  policy_layer_sizes: tuple = (256, 256, 256)
+  critic_layer_sizes: tuple = (512, 512, 256)
+  init_scale: float = 0.5     # Gaussian initial stddev
+  min_scale: float = 1e-3     # Gaussian stddev floor
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+  task: str = "cartpole:swingup"
+  policy: str = "bang_bang"           # gaussian | bang_bang | bang_off_bang | categorical:K
+  seed: int = 0
+  num_env_steps: int = 200_000        # agent steps (after action repeat)
+  eval_every: int = 10_000            # env steps between evaluations
+  eval_episodes: int = 5
+  variable_update_period: int = 100   # actor steps between parameter pulls
+  environment: EnvironmentOptions = EnvironmentOptions()
+  network: NetworkConfig = NetworkConfig()
+  mpo: MPOConfig = MPOConfig()
+  replay: ReplayConfig = ReplayConfig()
+
+  def __post_init__(self):
+    PolicyHead.parse(self.policy)
+    if self.num_env_steps < 1 or self.eval_every < 1 or self.eval_episodes < 0:
+      raise ValueError("num_env_steps and eval_every must be >= 1, eval_episodes >= 0")
+    self.replay.rate_limiter_buffer(self.mpo.batch_size)  # raises if the buffer is too small
+
+  @property
+  def head(self) -> PolicyHead:
+    return PolicyHead.parse(self.policy)
+
+  def to_dict(self) -> dict:
+    return dataclasses.asdict(self)
+
+
+def _coerce(value, annotation, key):
+  """value (from TOML or an override string) as the field's type, or a ValueError."""
+  kind = {"int": int, "float": float, "bool": bool, "str": str, "tuple": tuple}.get(
+      annotation if isinstance(annotation, str) else getattr(annotation, "__name__", ""))
+  if kind is None:
+    return value
+  if kind is tuple and isinstance(value, list):
+    return tuple(value)
+  if kind is float and isinstance(value, int) and not isinstance(value, bool):
+    return float(value)
+  if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+    raise ValueError(f"config key {key!r} needs a {kind.__name__}, got {value!r}")
+  return value
+
+
+def _apply(instance, updates: dict, prefix: str = ""):
+  fields = {f.name: f for f in dataclasses.fields(instance)}
+  changes = {}
+  for name, value in updates.items():
+    key = prefix + name
+    if name not in fields:
+      raise ValueError(f"unknown config key {key!r}; valid keys here: "
+                       f"{', '.join(prefix + n for n in fields)}")
+    current = getattr(instance, name)
+    if dataclasses.is_dataclass(current):
+      if not isinstance(value, dict):
+        raise ValueError(f"config key {key!r} is a section; set its keys, e.g. {key}.<name>")
+      changes[name] = _apply(current, value, key + ".")
+    else:
+      changes[name] = _coerce(value, fields[name].type, key)
+  return dataclasses.replace(instance, **changes)
+
+
+def _parse_override(text: str) -> dict:
+  key, sep, raw = text.partition("=")
+  if not sep:
+    raise ValueError(f"override {text!r} is not of the form key=value (e.g. mpo.batch_size=64)")
+  try:
+    value = ast.literal_eval(raw)
+  except (ValueError, SyntaxError):
+    value = raw  # a bare string, e.g. task=walker:walk
+  if isinstance(value, list):
+    value = tuple(value)
+  nested = value
+  for part in reversed(key.strip().split(".")):
+    nested = {part: nested}
+  return nested
+
+
+def load_config(path: Optional[str] = None, overrides: Sequence[str] = (),
+                **fields) -> ExperimentConfig:
+  """Defaults, then the TOML file at `path`, then `key=value` overrides, then keyword fields."""
+  config = ExperimentConfig()
+  if path:
+    try:
+      with open(path, "rb") as f:
+        config = _apply(config, tomllib.load(f))
+    except FileNotFoundError:
+      raise ValueError(f"config file {path!r} does not exist; the task configs are in configs/")
+    except tomllib.TOMLDecodeError as e:
+      raise ValueError(f"config file {path!r} is not valid TOML: {e}") from None
+  for text in overrides:
+    config = _apply(config, _parse_override(text))
+  return _apply(config, fields)
+
+
+def save_config(config: ExperimentConfig, path: str):
+  from bangbang_acme.run_dir import atomic_write
+  atomic_write(path, json.dumps(config.to_dict(), indent=2, sort_keys=True))
+

@@ -1,0 +1,98 @@
+"""The builder's replay pieces against a real in-process Reverb server."""
+import threading
+
+import numpy as np
+import pytest
+import reverb
+
+from bangbang_acme import builder, replay
+from bangbang_acme.experiment import load_config
+
+T = 4
+
+
+@pytest.fixture
+def served():
+  # Action repeat 10: 100-step episodes, so one episode end fits under the rate limiter's slack.
+  config = load_config("configs/smoke.toml", ["mpo.sequence_length=4", "replay.min_replay_size=10",
+                                              "replay.samples_per_insert=2.0",
+                                              "environment.action_repeat=10"])
+  env = builder.make_env(config)
+  server = reverb.Server(builder.make_tables(config, env), port=None)
+  client = reverb.Client(f"localhost:{server.port}")
+  yield config, env, server, client
+  server.stop()
+
+
+def write_episodes(config, env, client, steps):
+  from bangbang_acme.acting import Actor
+  networks = builder.make_networks(config, env)
+  import jax
+  params, _ = networks.init(jax.random.PRNGKey(0))
+  source = type("Source", (), {"get_variables": lambda self, names: [params]})()
+  adder = builder.make_adder(config, client)
+  actor = Actor(networks, source, seed=0, adder=adder)
+  written = 0
+  while written < steps:
+    ts = env.reset()
+    actor.observe_first(ts)
+    while not ts.last() and written < steps:
+      a = actor.select_action(ts.observation)
+      ts = env.step(a)
+      actor.observe(a, ts)
+      written += 1
+  adder.reset()
+
+
+def test_adder_items_come_out_of_the_dataset_with_shapes_and_extras(served):
+  config, env, server, client = served
+  write_episodes(config, env, client, 100)  # one whole episode: ends with the dummy step
+  batch = next(builder.make_iterator(config, f"localhost:{server.port}"))
+  b = config.mpo.batch_size
+  assert batch.observation.shape == (b, T, 5) and batch.observation.dtype == np.float32
+  assert batch.action.shape == (b, T, 1)
+  assert batch.reward.shape == batch.discount.shape == batch.log_prob.shape == (b, T)
+  assert set(np.unique(batch.mask)) <= {0.0, 1.0}
+  real = batch.mask > 0
+  assert np.all(np.isin(batch.action[real], [-1.0, 1.0]))  # bang-bang atoms
+  assert np.all(batch.log_prob[real] < 0)
+  assert np.all(batch.log_prob[~real] == 0) and np.all(batch.discount[~real] == 0)
+
+
+def test_rate_limiter_blocks_sampling_until_min_replay_size(served):
+  config, env, server, client = served
+  write_episodes(config, env, client, 6)  # 2 items < min_replay_size 10
+  got = []
+  sampler = threading.Thread(
+      target=lambda: got.extend(client.sample(replay.TABLE, num_samples=1)), daemon=True)
+  sampler.start()
+  sampler.join(timeout=1.0)
+  assert sampler.is_alive() and not got, "sampled below min_replay_size"
+  write_episodes(config, env, client, 40)
+  sampler.join(timeout=10.0)
+  assert not sampler.is_alive() and len(got) == 1
+
+
+def test_rate_limiter_blocks_inserts_that_run_ahead_of_sampling(served):
+  config, env, server, client = served
+  # Slack: max((prefetch 2 + 2) * batch 16, 10 * spi) = 64 samples = 32 items past min size 10,
+  # so an actor that writes 300 steps (~100 items) with nobody sampling must block.
+  writer = threading.Thread(target=write_episodes, args=(config, env, client, 300), daemon=True)
+  writer.start()
+  writer.join(timeout=5.0)
+  assert writer.is_alive(), "inserts ran ahead of sampling without blocking"
+  size = client.server_info()[replay.TABLE].current_size
+  assert 40 <= size <= 46, size
+  for _ in range(100):  # sampling releases the writer (2 samples per insert)
+    list(client.sample(replay.TABLE, num_samples=16))
+    if not writer.is_alive():
+      break
+    writer.join(timeout=0.2)
+  assert not writer.is_alive()
+
+
+def test_inconsistent_replay_config_fails_before_anything_starts():
+  with pytest.raises(ValueError, match="min_replay_size <= max_replay_size"):
+    load_config("configs/smoke.toml", ["replay.min_replay_size=100", "replay.max_replay_size=10"])
+  with pytest.raises(ValueError, match="error_buffer .* too small"):
+    load_config("configs/smoke.toml", ["replay.error_buffer=10.0"])
