@@ -2,10 +2,15 @@
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: setup test test-all clean-venv
+.PHONY: setup train test test-all bench clean-venv
 
 setup:
 	@bash scripts/setup_env.sh
+
+## Train bang-bang MPO on cartpole swing-up in one process (pass more flags with ARGS="...").
+ARGS ?=
+train: setup
+	.venv/bin/bangbang-train --config configs/cartpole_swingup.toml $(ARGS)
 
 ## The default suite (~minutes on 2 cores). CI runs exactly this.
 test: setup
@@ -17,3 +22,7 @@ test-all: setup
 
 clean-venv:
 	rm -rf .venv
+
+## Learner throughput (prints ratios measured side by side).
+bench: setup
+	$(PY) bench/learner.py

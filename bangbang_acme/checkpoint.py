@@ -5,6 +5,7 @@ import glob
 import hashlib
 import os
 import pickle
+import sys
 
 import jax
 
@@ -46,9 +47,13 @@ def latest(directory: str):
   errors = []
   for path in sorted(glob.glob(os.path.join(directory, "ckpt-*.pkl")), reverse=True):
     try:
-      return path, load(path)
+      payload = load(path)
     except CheckpointError as e:
       errors.append(str(e))
+      continue
+    for error in errors:
+      print(f"warning: skipping it: {error}", file=sys.stderr)
+    return path, payload
   if errors:
     raise CheckpointError("no checkpoint in " + directory + " loads:\n" + "\n".join(errors))
   return None, None

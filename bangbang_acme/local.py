@@ -35,6 +35,15 @@ class _Stop:
           "(checkpoint and logs are being written)", file=sys.stderr, flush=True)
 
 
+# Keys a resumed run may change: how long it runs and how often it is evaluated.
+_RUN_LENGTH_KEYS = ("num_env_steps", "eval_every", "eval_episodes")
+
+
+def _resumable(config_dict: dict) -> dict:
+  plain = json.loads(json.dumps(config_dict))  # tuples -> lists, as in config.json
+  return {k: v for k, v in plain.items() if k not in _RUN_LENGTH_KEYS}
+
+
 def evaluate(environment, actor, episodes: int):
   returns = []
   for _ in range(episodes):
@@ -58,7 +67,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   if not resume and os.path.exists(os.path.join(run_dir, "config.json")):
     raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or "
                           "choose another --run_dir")
-  if saved is not None and saved["config"] != json.loads(json.dumps(config.to_dict())):
+  if saved is not None and _resumable(saved["config"]) != _resumable(config.to_dict()):
     raise checkpoint.CheckpointError(
         f"checkpoint {saved_path} was written with a different config; resume with the config "
         f"in {run_dir}/config.json")
@@ -91,7 +100,9 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   steps_at_start = counts["env_steps"]
   next_eval = (counts["env_steps"] // config.eval_every + 1) * config.eval_every
   last_eval = (float("nan"), float("nan"))
-  items = 0  # items inserted into this run's table (it starts empty: replay is not checkpointed)
+  # The replay table starts empty (it is not checkpointed): the sample/insert schedule counts
+  # this process's items and learner steps only, never the restored totals.
+  items = sgd_this_run = 0
 
   def save_checkpoint():
     checkpoint.save(ckpt_dir, counts["env_steps"], {
@@ -114,8 +125,9 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
         if episode_steps % period == 0:
           items += 1
         due = max(0, items - config.replay.min_replay_size) * config.replay.samples_per_insert
-        while counts["learner_steps"] * config.mpo.batch_size + sgd_per_call <= due:
+        while sgd_this_run * config.mpo.batch_size + sgd_per_call <= due:
           learner.step()
+          sgd_this_run += config.mpo.steps_per_update
           counts["learner_steps"] += config.mpo.steps_per_update
       if ts.last():
         items += 1  # the zero-padded final sequence
