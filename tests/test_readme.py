@@ -1,0 +1,23 @@
+"""The README's quick start has exactly two commands, both Makefile targets, and CI runs the
+test one."""
+import os
+import re
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def read(name):
+  with open(os.path.join(ROOT, name)) as f:
+    return f.read()
+
+
+def test_quick_start_commands_exist_and_ci_runs_the_test_command():
+  quick_start = read("README.md").split("## Quick start", 1)[1].split("\n## ", 1)[0]
+  block = re.search(r"```bash\n(.*?)```", quick_start, re.S).group(1)
+  commands = [line.split("#")[0].strip() for line in block.splitlines() if line.strip()]
+  assert commands == ["make train", "make test"]
+  targets = re.findall(r"^([a-z-]+):", read("Makefile"), re.M)
+  assert "train" in targets and "test" in targets
+  ci = [line.strip() for line in read(".ci/run").splitlines()
+        if line.strip() and not line.startswith("#")]
+  assert "make test" in ci
