@@ -9,6 +9,8 @@ import sys
 
 import jax
 
+from bangbang_acme.run_dir import atomic_write
+
 _MAGIC = b"BBACKPT1"
 
 
@@ -18,7 +20,6 @@ class CheckpointError(RuntimeError):
 
 def save(directory: str, step: int, payload: dict, keep: int = 3) -> str:
   """Writes `ckpt-<step>.pkl` (magic, sha256, pickle) atomically; keeps the newest `keep`."""
-  from bangbang_acme.run_dir import atomic_write
   body = pickle.dumps(jax.device_get(payload), protocol=pickle.HIGHEST_PROTOCOL)
   path = os.path.join(directory, f"ckpt-{step:012d}.pkl")
   atomic_write(path, _MAGIC + hashlib.sha256(body).digest() + body, mode="wb")

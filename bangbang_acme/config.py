@@ -76,6 +76,10 @@ class ReplayConfig:
     if self.samples_per_insert <= 0:
       raise ValueError(f"samples_per_insert must be > 0, got {self.samples_per_insert}")
 
+  def period(self, sequence_length: int) -> int:
+    """Steps between the starts of consecutive sequences (overlap of one step by default)."""
+    return self.sequence_period or max(1, sequence_length - 1)
+
   def rate_limiter_buffer(self, batch_size: int) -> float:
     """Slack (in samples) so that the prefetching dataset never deadlocks a single-process loop:
     at least the samples in flight ((prefetch + 1) batches) plus one batch."""

@@ -19,6 +19,7 @@ except ImportError:  # Python 3.10
 from bangbang_acme.config import MPOConfig, ReplayConfig
 from bangbang_acme.environments.suite import EnvironmentOptions
 from bangbang_acme.networks import PolicyHead
+from bangbang_acme.run_dir import atomic_write
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,8 +60,8 @@ class ExperimentConfig:
 
 def _coerce(value, annotation, key):
   """value (from TOML or an override string) as the field's type, or a ValueError."""
-  kind = {"int": int, "float": float, "bool": bool, "str": str, "tuple": tuple}.get(
-      annotation if isinstance(annotation, str) else getattr(annotation, "__name__", ""))
+  # Field annotations are strings (`from __future__ import annotations` in each config module).
+  kind = {"int": int, "float": float, "bool": bool, "str": str, "tuple": tuple}.get(annotation)
   if kind is None:
     return value
   if kind is tuple and isinstance(value, list):
@@ -124,6 +125,5 @@ def load_config(path: Optional[str] = None, overrides: Sequence[str] = (),
 
 
 def save_config(config: ExperimentConfig, path: str):
-  from bangbang_acme.run_dir import atomic_write
   atomic_write(path, json.dumps(config.to_dict(), indent=2, sort_keys=True))
 

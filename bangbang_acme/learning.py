@@ -260,8 +260,9 @@ class Learner:
     metrics = jax.device_get(metrics)
     now = time.time()
     k = self._config.steps_per_update
-    if self._last_time is not None:
-      metrics["learner/sgd_steps_per_second"] = k / max(now - self._last_time, 1e-9)
+    # Always present (NaN on the first call): a CSV log's columns are fixed by its first row.
+    metrics["learner/sgd_steps_per_second"] = (
+        float("nan") if self._last_time is None else k / max(now - self._last_time, 1e-9))
     self._last_time = now
     if self._counter is not None:
       metrics.update(self._counter.increment(learner_steps=k))

@@ -23,8 +23,12 @@ class _Stop:
 
   def __init__(self):
     self.requested = False
-    for sig in (signal.SIGINT, signal.SIGTERM):
-      signal.signal(sig, self._handle)
+    self._previous = {sig: signal.signal(sig, self._handle)
+                      for sig in (signal.SIGINT, signal.SIGTERM)}
+
+  def restore(self):
+    for sig, handler in self._previous.items():
+      signal.signal(sig, handler)
 
   def _handle(self, signum, frame):
     del frame
@@ -93,7 +97,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   actor = builder.make_actor(config, networks, learner, adder)
   evaluator = builder.make_evaluator_actor(config, networks, learner)
 
-  period = config.replay.sequence_period or max(1, config.mpo.sequence_length - 1)
+  period = config.replay.period(config.mpo.sequence_length)
   sgd_per_call = config.mpo.batch_size * config.mpo.steps_per_update
   stop = _Stop()
   start, last_ckpt, last_print = time.time(), time.time(), 0.0
@@ -136,7 +140,8 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
                          "episode_return": episode_return,
                          "steps_per_second": episode_steps / max(time.time() - episode_start,
                                                                  1e-9)})
-      if counts["env_steps"] >= next_eval or counts["env_steps"] >= config.num_env_steps:
+      due_eval = counts["env_steps"] >= min(next_eval, config.num_env_steps)
+      if config.eval_episodes and due_eval:
         evaluator.update(wait=True)
         last_eval = evaluate(eval_environment, evaluator, config.eval_episodes)
         eval_log.write({"env_steps": counts["env_steps"], "learner_steps": counts["learner_steps"],
@@ -153,6 +158,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
               f"{counts['learner_steps']:>7} | eval return {last_eval[0]:8.1f} | "
               f"{rate:6.0f} steps/s | ETA {eta / 60:5.1f} min", file=sys.stderr, flush=True)
   finally:
+    stop.restore()
     save_checkpoint()
     for log in (learner_log, actor_log, eval_log):
       log.close()

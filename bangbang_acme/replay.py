@@ -35,8 +35,8 @@ def make_tables(env_spec: acme_specs.EnvironmentSpec, config: ReplayConfig,
 
 
 def make_adder(client: reverb.Client, sequence_length: int, config: ReplayConfig):
-  period = config.sequence_period or max(1, sequence_length - 1)
-  return adders.SequenceAdder(client=client, sequence_length=sequence_length, period=period,
+  return adders.SequenceAdder(client=client, sequence_length=sequence_length,
+                              period=config.period(sequence_length),
                               priority_fns={TABLE: None})
 
 

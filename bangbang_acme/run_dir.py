@@ -25,8 +25,9 @@ def atomic_write(path: str, data, mode: str = "w"):
 
 
 class CsvLogger:
-  """Appends rows of scalars to `path`. The columns are fixed by the first row; later keys that
-  were not in it are left out (say so once), missing ones left empty. Appends on resume."""
+  """Appends rows of scalars to `path`. The columns are fixed by the first row (or by the
+  header of an existing file, on resume); later keys not among them are left out, missing
+  ones left empty, so sources must write the same keys every row."""
 
   def __init__(self, path: str):
     self._path = path
@@ -44,7 +45,7 @@ class CsvLogger:
       self._columns = sorted(row)
       self._writer = csv.DictWriter(self._file, self._columns, extrasaction="ignore")
       self._writer.writeheader()
-    self._writer.writerow({k: v for k, v in row.items()})
+    self._writer.writerow(row)
     self._file.flush()
 
   def close(self):
