@@ -12,3 +12,7 @@ if "DISPLAY" not in os.environ:
     os.environ.setdefault("MUJOCO_GL", "egl")
 # Several JAX processes (learner, actors) share one machine: take memory as needed.
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# The actors' numpy forward pass multiplies one vector at a time: threaded OpenBLAS only adds
+# spinning threads that fight the environment and the learner for cores (bench/actor.py measured
+# the numpy actor ~5x slower with it on a busy 2-core machine). Read when numpy is first imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -68,6 +68,8 @@ class ReplayConfig:
   error_buffer: float = 0.0          # rate-limiter slack in samples; 0 = derived (see below)
   sequence_period: int = 0           # steps between sequence starts; 0 = sequence_length - 1
   prefetch_size: int = 2             # batches the dataset samples ahead
+  max_in_flight_items: int = 32      # adder items sent but not yet confirmed (Acme's default: 2)
+  checkpoint: bool = True            # save the table (and its limiter) with each checkpoint
 
   def __post_init__(self):
     if self.min_replay_size < 1 or self.max_replay_size < self.min_replay_size:

@@ -39,6 +39,7 @@ class ExperimentConfig:
   eval_every: int = 10_000            # env steps between evaluations
   eval_episodes: int = 5
   variable_update_period: int = 100   # actor steps between parameter pulls
+  actor_backend: str = "numpy"        # numpy | jax: the actors' policy forward pass
   environment: EnvironmentOptions = EnvironmentOptions()
   network: NetworkConfig = NetworkConfig()
   mpo: MPOConfig = MPOConfig()
@@ -46,6 +47,8 @@ class ExperimentConfig:
 
   def __post_init__(self):
     PolicyHead.parse(self.policy)
+    if self.actor_backend not in ("numpy", "jax"):
+      raise ValueError(f"unknown actor_backend {self.actor_backend!r}; valid: numpy | jax")
     if self.num_env_steps < 1 or self.eval_every < 1 or self.eval_episodes < 0:
       raise ValueError("num_env_steps and eval_every must be >= 1, eval_episodes >= 0")
     self.replay.rate_limiter_buffer(self.mpo.batch_size)  # raises if the buffer is too small

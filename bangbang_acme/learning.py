@@ -264,10 +264,12 @@ class Learner:
     metrics["learner/sgd_steps_per_second"] = (
         float("nan") if self._last_time is None else k / max(now - self._last_time, 1e-9))
     self._last_time = now
+    metrics["learner_steps"] = int(self._state.steps)  # the x axis of the learner's logs
     if self._counter is not None:
       metrics.update(self._counter.increment(learner_steps=k))
     if self._logger is not None:
-      self._logger.write({name: float(np.asarray(v)) for name, v in metrics.items()})
+      self._logger.write({name: v if isinstance(v, int) else float(np.asarray(v))
+                          for name, v in metrics.items()})
     return metrics
 
   def get_variables(self, names: Sequence[str]) -> list:

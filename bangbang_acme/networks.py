@@ -6,7 +6,7 @@ layer Linear -> LayerNorm -> tanh, ELU after.
 from __future__ import annotations
 
 import dataclasses
-from typing import Sequence
+from typing import Optional, Sequence
 
 import haiku as hk
 import jax
@@ -62,6 +62,10 @@ class MPONetworks:
   head: PolicyHead
   observation_size: int
   action_size: int
+  # What the policy's numpy twin (bangbang_acme.numpy_policy) needs besides the parameters.
+  atoms: Optional[np.ndarray] = dataclasses.field(default=None, compare=False)  # [D, K]
+  init_scale: float = 0.5
+  min_scale: float = 1e-3
 
   def init(self, key):
     """(policy_params, critic_params) for a single unbatched observation."""
@@ -116,4 +120,5 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
 
   return MPONetworks(policy=hk.without_apply_rng(hk.transform(policy_fn)),
                      critic=hk.without_apply_rng(hk.transform(critic_fn)),
-                     head=head, observation_size=observation_size, action_size=num_dims)
+                     head=head, observation_size=observation_size, action_size=num_dims,
+                     atoms=atoms, init_scale=init_scale, min_scale=min_scale)

@@ -23,8 +23,9 @@ def environment_spec(environment) -> acme_specs.EnvironmentSpec:
 
 
 def make_tables(env_spec: acme_specs.EnvironmentSpec, config: ReplayConfig,
-                sequence_length: int, batch_size: int) -> list:
-  limiter = reverb.rate_limiters.SampleToInsertRatio(
+                sequence_length: int, batch_size: int, limiter=None) -> list:
+  """The sequence table; `limiter` replaces the `SampleToInsertRatio` one (benchmarks relax it)."""
+  limiter = limiter or reverb.rate_limiters.SampleToInsertRatio(
       samples_per_insert=config.samples_per_insert, min_size_to_sample=config.min_replay_size,
       error_buffer=config.rate_limiter_buffer(batch_size))
   signature = adders.SequenceAdder.signature(env_spec, EXTRAS_SPEC,
@@ -37,7 +38,8 @@ def make_tables(env_spec: acme_specs.EnvironmentSpec, config: ReplayConfig,
 def make_adder(client: reverb.Client, sequence_length: int, config: ReplayConfig):
   return adders.SequenceAdder(client=client, sequence_length=sequence_length,
                               period=config.period(sequence_length),
-                              priority_fns={TABLE: None})
+                              priority_fns={TABLE: None},
+                              max_in_flight_items=config.max_in_flight_items)
 
 
 def _to_batch(sample) -> SequenceBatch:

@@ -50,3 +50,46 @@ class CsvLogger:
 
   def close(self):
     self._file.close()
+
+
+class TensorBoardLogger:
+  """Writes each row's numeric values as TensorBoard scalars `<label>/<key>` at the row's
+  `step_key` value. Imports TensorFlow (which Reverb needs anyway) only when made."""
+
+  def __init__(self, logdir: str, label: str, step_key: str):
+    import tensorflow as tf
+    self._tf = tf
+    self._label = label
+    self._step_key = step_key
+    self._writer = tf.summary.create_file_writer(logdir, flush_millis=10_000)
+
+  def write(self, row: dict):
+    step = int(row[self._step_key])
+    with self._writer.as_default():
+      for key, value in row.items():
+        if key != self._step_key and isinstance(value, (int, float)):
+          self._tf.summary.scalar(f"{self._label}/{key}", value, step=step)
+
+  def close(self):
+    self._writer.flush()
+    self._writer.close()
+
+
+class RunLogger:
+  """One source's logs in a run directory: `logs/<label>.csv` and TensorBoard events under
+  `logs/tensorboard/<label>`, with `step_key` (a column of every row) as the x axis."""
+
+  def __init__(self, run_dir: str, label: str, step_key: str, tensorboard: bool = True):
+    logs = os.path.join(run_dir, "logs")
+    self._loggers = [CsvLogger(os.path.join(logs, f"{label}.csv"))]
+    if tensorboard:
+      self._loggers.append(
+          TensorBoardLogger(os.path.join(logs, "tensorboard", label), label, step_key))
+
+  def write(self, row: dict):
+    for logger in self._loggers:
+      logger.write(row)
+
+  def close(self):
+    for logger in self._loggers:
+      logger.close()

@@ -7,6 +7,7 @@ import pytest
 from bangbang_acme import acting
 from bangbang_acme.environments import make_environment
 from bangbang_acme.networks import PolicyHead, make_networks
+from bangbang_acme.numpy_policy import NumpyPolicy
 
 
 class FakeVariableSource:
@@ -31,6 +32,9 @@ class RecordingAdder:
     self.steps.append((action, next_timestep, extras))
 
 
+BACKENDS = pytest.mark.parametrize("backend", acting.BACKENDS)
+
+
 def setup(head, **kwargs):
   networks = make_networks(-np.ones(1), np.ones(1), 5, PolicyHead.parse(head), (16,), (16,))
   params, _ = networks.init(jax.random.PRNGKey(0))
@@ -38,18 +42,20 @@ def setup(head, **kwargs):
   return networks, source, acting.Actor(networks, source, seed=0, **kwargs)
 
 
+@BACKENDS
 @pytest.mark.parametrize("head,atoms", [("bang_bang", [-1, 1]), ("bang_off_bang", [-1, 0, 1])])
-def test_categorical_actions_are_atoms(head, atoms):
-  _, _, actor = setup(head)
+def test_categorical_actions_are_atoms(head, atoms, backend):
+  _, _, actor = setup(head, backend=backend)
   actions = {float(actor.select_action(np.random.randn(5))[0]) for _ in range(200)}
   assert actions == set(atoms)
 
 
-def test_evaluation_is_deterministic_and_acting_is_not():
-  _, _, evaluator = setup("gaussian", evaluation=True)
+@BACKENDS
+def test_evaluation_is_deterministic_and_acting_is_not(backend):
+  _, _, evaluator = setup("gaussian", evaluation=True, backend=backend)
   obs = np.ones(5, np.float32)
   assert len({float(evaluator.select_action(obs)[0]) for _ in range(20)}) == 1
-  _, _, actor = setup("gaussian")
+  _, _, actor = setup("gaussian", backend=backend)
   assert len({float(actor.select_action(obs)[0]) for _ in range(20)}) == 20
 
 
@@ -61,10 +67,12 @@ def test_variables_pulled_every_period():
   assert source.calls == 3
 
 
-def test_observe_writes_behaviour_log_prob():
-  networks, source, _ = setup("bang_bang")
+@BACKENDS
+@pytest.mark.parametrize("head", ["bang_bang", "gaussian"])
+def test_observe_writes_behaviour_log_prob(head, backend):
+  networks, source, _ = setup(head)
   adder = RecordingAdder()
-  actor = acting.Actor(networks, source, seed=1, adder=adder)
+  actor = acting.Actor(networks, source, seed=1, adder=adder, backend=backend)
   env = make_environment("cartpole:swingup", seed=0)
   ts = env.reset()
   actor.observe_first(ts)
@@ -77,3 +85,51 @@ def test_observe_writes_behaviour_log_prob():
   np.testing.assert_allclose(adder.steps[0][2]["log_prob"],
                              policy.log_prob(adder.steps[0][0][None])[0], rtol=1e-5)
   assert adder.steps[0][2]["mask"] == 1.0
+
+
+@pytest.mark.parametrize("head", ["gaussian", "bang_bang", "bang_off_bang", "categorical:5"])
+def test_numpy_policy_matches_the_haiku_network(head):
+  """Same parameters (trained-looking: perturbed away from the near-zero head init), same
+  distribution, at the real layer sizes and a 6-dimensional action."""
+  networks = make_networks(-np.ones(6), np.ones(6), 24, PolicyHead.parse(head))
+  params, _ = networks.init(jax.random.PRNGKey(3))
+  leaves, tree = jax.tree_util.tree_flatten(params)
+  keys = jax.random.split(jax.random.PRNGKey(4), len(leaves))
+  params = jax.tree_util.tree_unflatten(tree, [
+      x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)])
+  policy = NumpyPolicy(networks)
+  policy.set_params(params)
+  obs = np.random.default_rng(0).normal(size=(32, 24)).astype(np.float32)
+  reference = networks.policy.apply(params, obs)
+  if head == "gaussian":
+    mean, stddev = policy.outputs(obs)
+    np.testing.assert_allclose(mean, reference.mean, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(stddev, reference.stddev, rtol=1e-4, atol=1e-6)
+  else:
+    np.testing.assert_allclose(policy.outputs(obs), reference.logits, rtol=1e-4, atol=1e-4)
+  rng = np.random.default_rng(1)
+  for evaluation in (False, True):
+    action, log_prob = policy.act(obs[0], rng, evaluation)
+    expected = networks.policy.apply(params, obs[:1]).log_prob(action[None])[0]
+    np.testing.assert_allclose(log_prob, expected, rtol=1e-3, atol=1e-3)
+  mode, _ = policy.act(obs[0], rng, evaluation=True)
+  np.testing.assert_allclose(mode, reference.mode()[0], atol=1e-5)
+
+
+@pytest.mark.parametrize("head", ["bang_off_bang", "gaussian"])
+def test_numpy_samples_follow_the_distribution(head):
+  networks = make_networks(-np.ones(2), np.ones(2), 3, PolicyHead.parse(head), (8,))
+  params, _ = networks.init(jax.random.PRNGKey(0))
+  params = jax.tree_util.tree_map(lambda x: x + 0.5, params)  # away from uniform / zero mean
+  policy = NumpyPolicy(networks)
+  policy.set_params(params)
+  obs = np.array([0.3, -1.0, 2.0], np.float32)
+  rng = np.random.default_rng(0)
+  samples = np.stack([policy.act(obs, rng, False)[0] for _ in range(20000)])
+  reference = networks.policy.apply(params, obs[None])
+  if head == "gaussian":
+    np.testing.assert_allclose(samples.mean(0), reference.mean[0], atol=0.03)
+    np.testing.assert_allclose(samples.std(0), reference.stddev[0], rtol=0.03)
+  else:
+    frequencies = (samples[..., None] == networks.atoms).mean(0)        # [D, K]
+    np.testing.assert_allclose(frequencies, reference.probs()[0], atol=0.015)

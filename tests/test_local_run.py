@@ -4,8 +4,11 @@ import csv
 import glob
 import json
 import os
+import re
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -38,9 +41,14 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   assert rows(os.path.join(run_dir, "logs", "actor.csv"))[-1]["env_steps"] == "2000"
   evaluations = rows(os.path.join(run_dir, "logs", "evaluator.csv"))
   assert evaluations and float(evaluations[-1]["return_mean"]) >= 0
+  assert [int(r["learner_steps"]) for r in learner[:3]] == [1, 2, 3]
+  for source, tag in (("learner", "learner/loss/critic"), ("actor", "actor/episode_return"),
+                      ("evaluator", "evaluator/return_mean")):
+    assert tag in tensorboard_tags(os.path.join(run_dir, "logs", "tensorboard", source))
   first, = glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl"))
   saved = checkpoint.load(first)
   assert saved["counts"]["env_steps"] == 2000
+  assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))  # Reverb's checkpoint
 
   # A new run into the same directory is refused; --resume continues the step count.
   refused = run("--run_dir", run_dir, "--num_env_steps", "2000", check=False)
@@ -49,6 +57,9 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   assert out.returncode == 2 and "different config" in out.stderr  # the config must match
   out = run("--run_dir", run_dir, "--resume", "--num_env_steps", "3000")
   assert "resumed from" in out.stderr and "done: 3000 env steps" in out.stdout
+  # The replay table came back: 2000 steps of sequences with period 3 (plus the padded ends).
+  restored = int(re.search(r"replay table of (\d+) items", out.stderr).group(1))
+  assert 2000 // 3 <= restored <= 2000 // 3 + 2
   newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")))[-1]
   resumed = checkpoint.load(newest)
   assert resumed["counts"]["env_steps"] == 3000
@@ -69,6 +80,14 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   assert "corrupt" in out.stderr and "ckpt-000000002000.pkl at 2000 env steps" in out.stderr
   assert open(good, "rb").read() == before
   assert checkpoint.load(first)["counts"]["env_steps"] == 3000  # rewritten whole by that run
+  # A corrupt replay checkpoint is an error that says what to do.
+  tables, = glob.glob(os.path.join(run_dir, "replay", "*", "tables.tfrecord"))
+  with open(tables, "r+b") as f:
+    f.seek(20)
+    f.write(b"garbagegarbage")
+  out = run("--run_dir", run_dir, "--resume", "--num_env_steps", "4000", check=False)
+  assert out.returncode == 2 and "replay checkpoint" in out.stderr
+  assert "Move that folder away" in out.stderr and "Traceback" not in out.stderr
   # With every checkpoint corrupt, resuming is an error that names them.
   for path in glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")):
     with open(path, "r+b") as f:
@@ -76,6 +95,34 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
       f.write(b"garbage")
   out = run("--run_dir", run_dir, "--resume", check=False)
   assert out.returncode == 2 and "no checkpoint in" in out.stderr and "Traceback" not in out.stderr
+
+
+def tensorboard_tags(logdir):
+  from tensorboard.backend.event_processing import event_accumulator
+  events = event_accumulator.EventAccumulator(logdir)
+  events.Reload()
+  return set(events.Tags()["tensors"]) | set(events.Tags()["scalars"])
+
+
+def test_ctrl_c_stops_cleanly(tmp_path):
+  """SIGINT mid-run: exit code 0, no traceback, the final checkpoint and logs written."""
+  run_dir = str(tmp_path / "run")
+  process = subprocess.Popen(LAUNCH + ["--run_dir", run_dir, "--num_env_steps", "100000"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+  actor_log = os.path.join(run_dir, "logs", "actor.csv")
+  deadline = time.time() + 240
+  while not (os.path.exists(actor_log) and len(rows(actor_log)) >= 2):
+    assert process.poll() is None and time.time() < deadline, process.communicate()
+    time.sleep(0.5)
+  process.send_signal(signal.SIGINT)
+  stdout, stderr = process.communicate(timeout=60)
+  assert process.returncode == 0, stderr[-3000:]
+  assert "SIGINT: stopping" in stderr and "Traceback" not in stderr
+  steps = int(re.search(r"done: (\d+) env steps", stdout).group(1))
+  assert 2000 <= steps < 100000
+  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")))[-1]
+  assert checkpoint.load(newest)["counts"]["env_steps"] == steps
+  assert int(rows(actor_log)[-1]["env_steps"]) <= steps
 
 
 @pytest.mark.parametrize("args,message", [
