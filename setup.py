@@ -41,7 +41,8 @@ setuptools.setup(
     python_requires=">=3.10",
     install_requires=CORE,
     extras_require={"distributed": [f'{r}; python_version == "3.10"' for r in DISTRIBUTED]},
-    entry_points={"console_scripts": ["bangbang-train = bangbang_acme.cli:main"]},
+    entry_points={"console_scripts": ["bangbang-train = bangbang_acme.cli:main",
+                                      "bangbang-launch = bangbang_acme.cli:main_distributed"]},
     classifiers=[
         "Programming Language :: Python :: 3.10",
         "Topic :: Scientific/Engineering :: Artificial Intelligence",

@@ -5,9 +5,11 @@ made here for the single-process runner and (later) for the Launchpad program al
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
-from bangbang_acme import acting, learning, networks as networks_lib
+from bangbang_acme import acting, checkpoint, learning, networks as networks_lib
 from bangbang_acme.environments import make_environment
 from bangbang_acme.experiment import ExperimentConfig
 
@@ -36,6 +38,31 @@ def make_tables(config: ExperimentConfig, environment):
                             config.mpo.sequence_length, config.mpo.batch_size)
 
 
+def make_replay_checkpointer(config: ExperimentConfig, run_dir: str):
+  """Reverb's checkpointer at a fixed path in the run directory (it loads what is there when the
+  server starts, and keeps only the newest complete checkpoint), or None if disabled."""
+  if not config.replay.checkpoint:
+    return None
+  import reverb
+  return reverb.checkpointers.DefaultCheckpointer(os.path.join(run_dir, "replay"))
+
+
+def make_replay_server(config: ExperimentConfig, environment, run_dir: str, port=None):
+  """An in-process Reverb server with the experiment's table, restored from the run directory's
+  replay checkpoint if there is one."""
+  import reverb
+  try:
+    return reverb.Server(make_tables(config, environment), port=port,
+                         checkpointer=make_replay_checkpointer(config, run_dir))
+  except Exception as e:  # Reverb raises RuntimeError / ValueError from C++
+    if "Address already in use" in str(e) or "Failed to BuildAndStart" in str(e):
+      raise RuntimeError(f"cannot start the replay server on port {port}: it is in use. "
+                         "Choose another port or stop the process holding it.") from None
+    raise checkpoint.CheckpointError(
+        f"the replay checkpoint in {os.path.join(run_dir, 'replay')} does not load ({e}). "
+        "Move that folder away to resume with an empty replay table.") from None
+
+
 def make_adder(config: ExperimentConfig, client):
   from bangbang_acme import replay
   return replay.make_adder(client, config.mpo.sequence_length, config.replay)
@@ -54,9 +81,11 @@ def make_learner(config: ExperimentConfig, networks, iterator, logger=None, coun
 
 def make_actor(config: ExperimentConfig, networks, variable_source, adder, actor_id: int = 0):
   return acting.Actor(networks, variable_source, seed=config.seed * 7919 + actor_id + 1,
-                      adder=adder, variable_update_period=config.variable_update_period)
+                      adder=adder, variable_update_period=config.variable_update_period,
+                      backend=config.actor_backend)
 
 
 def make_evaluator_actor(config: ExperimentConfig, networks, variable_source):
   return acting.Actor(networks, variable_source, seed=config.seed + EVALUATION_SEED_OFFSET,
-                      evaluation=True, variable_update_period=1)
+                      evaluation=True, variable_update_period=1,
+                      backend=config.actor_backend)

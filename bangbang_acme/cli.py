@@ -1,4 +1,5 @@
-"""`bangbang-train`: train MPO on a dm_control task in one process (see --help)."""
+"""Console scripts: `bangbang-train` (one process) and `bangbang-launch` (a Launchpad program of
+replay, counter, learner, N actors and an evaluator). Both take the same experiment flags."""
 from __future__ import annotations
 
 import argparse
@@ -9,10 +10,8 @@ import time
 from bangbang_acme import _quiet  # noqa: F401
 
 
-def parse_args(argv=None):
-  parser = argparse.ArgumentParser(
-      prog="bangbang-train", description="Train MPO (Gaussian or bang-bang policies) on a "
-      "DeepMind Control Suite task, everything in one process with a local Reverb server.")
+def _parser(prog: str, description: str) -> argparse.ArgumentParser:
+  parser = argparse.ArgumentParser(prog=prog, description=description)
   parser.add_argument("--config", help="TOML file, e.g. configs/cartpole_swingup.toml")
   parser.add_argument("--task", help="domain:task, e.g. cartpole:swingup")
   parser.add_argument("--policy", help="gaussian | bang_bang | bang_off_bang | categorical:K")
@@ -28,40 +27,73 @@ def parse_args(argv=None):
   parser.add_argument("--set", dest="overrides", action="append", default=[],
                       metavar="KEY=VALUE", help="override a config key, e.g. "
                       "--set mpo.batch_size=64 --set environment.action_repeat=2")
-  return parser.parse_args(argv)
+  return parser
 
 
-def main(argv=None) -> int:
-  args = parse_args(argv)
+def parse_args(argv=None):
+  return _parser("bangbang-train", "Train MPO (Gaussian or bang-bang policies) on a DeepMind "
+                 "Control Suite task, everything in one process with a local Reverb server."
+                 ).parse_args(argv)
+
+
+def _error(prog: str, message) -> int:
+  print(f"{prog}: error: {message}", file=sys.stderr)
+  return 2
+
+
+def _experiment(args, prog: str):
+  """(config, run_dir) from the flags, or raises ValueError with what is wrong."""
+  from bangbang_acme.environments import parse_task
   from bangbang_acme.experiment import load_config
   fields = {k: getattr(args, k) for k in ("task", "policy", "seed", "num_env_steps",
                                            "eval_every", "eval_episodes")
             if getattr(args, k) is not None}
-  try:
-    config = load_config(args.config, args.overrides, **fields)
-    from bangbang_acme.environments import parse_task
-    parse_task(config.task)
-  except ValueError as e:
-    print(f"bangbang-train: error: {e}", file=sys.stderr)
-    return 2
+  config = load_config(args.config, args.overrides, **fields)
+  parse_task(config.task)
   if args.resume and not args.run_dir:
-    print("bangbang-train: error: --resume needs the --run_dir of the run to continue",
-          file=sys.stderr)
-    return 2
+    raise ValueError("--resume needs the --run_dir of the run to continue")
   run_dir = args.run_dir or os.path.join(
       "runs", f"{config.task.replace(':', '_')}-{config.head.name.replace(':', '')}"
       f"-{config.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
+  return config, run_dir
+
+
+def main(argv=None) -> int:
+  args = parse_args(argv)
+  try:
+    config, run_dir = _experiment(args, "bangbang-train")
+  except ValueError as e:
+    return _error("bangbang-train", e)
   from bangbang_acme import checkpoint, local
   try:
     result = local.run(config, run_dir, resume=args.resume,
                        checkpoint_minutes=args.checkpoint_minutes)
   except (checkpoint.CheckpointError, FileExistsError) as e:
-    print(f"bangbang-train: error: {e}", file=sys.stderr)
-    return 2
+    return _error("bangbang-train", e)
   print(f"done: {result['env_steps']} env steps, {result['learner_steps']} learner steps, "
         f"eval return {result['eval_return_mean']:.1f} ± {result['eval_return_std']:.1f}, "
         f"{result['wall_seconds']:.0f} s; run directory {run_dir}")
   return 0
+
+
+def main_distributed(argv=None) -> int:
+  parser = _parser("bangbang-launch", "Train MPO as a Launchpad program on this machine: a "
+                   "Reverb replay server, a counter, the learner, N actors and an evaluator, "
+                   "each its own process (logs in <run_dir>/nodes/).")
+  parser.add_argument("--num_actors", type=int, default=2)
+  args = parser.parse_args(argv)
+  try:
+    config, run_dir = _experiment(args, "bangbang-launch")
+    if args.num_actors < 1:
+      raise ValueError(f"--num_actors must be >= 1, got {args.num_actors}")
+  except ValueError as e:
+    return _error("bangbang-launch", e)
+  from bangbang_acme import checkpoint, launcher
+  try:
+    return launcher.run(config, run_dir, num_actors=args.num_actors, resume=args.resume,
+                        checkpoint_minutes=args.checkpoint_minutes)
+  except (checkpoint.CheckpointError, FileExistsError, ImportError) as e:
+    return _error("bangbang-launch", e)
 
 
 if __name__ == "__main__":

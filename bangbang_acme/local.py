@@ -15,7 +15,8 @@ import numpy as np
 
 from bangbang_acme import builder, checkpoint
 from bangbang_acme.experiment import ExperimentConfig, save_config
-from bangbang_acme.run_dir import CsvLogger
+from bangbang_acme.progress import Progress
+from bangbang_acme.run_dir import RunLogger
 
 
 class _Stop:
@@ -48,6 +49,26 @@ def _resumable(config_dict: dict) -> dict:
   return {k: v for k, v in plain.items() if k not in _RUN_LENGTH_KEYS}
 
 
+def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool):
+  """Checks that `run_dir` may hold this run (a new run needs an unused directory; a resumed one
+  the same config, up to run length), saves the config, and returns the newest good learner
+  checkpoint as (path, payload), or (None, None)."""
+  os.makedirs(run_dir, exist_ok=True)
+  if resume and not os.path.exists(os.path.join(run_dir, "config.json")):
+    raise FileExistsError(f"{run_dir} holds no run to resume (no config.json)")
+  saved_path, saved = (checkpoint.latest(os.path.join(run_dir, "checkpoints")) if resume
+                       else (None, None))
+  if not resume and os.path.exists(os.path.join(run_dir, "config.json")):
+    raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or "
+                          "choose another --run_dir")
+  if saved is not None and _resumable(saved["config"]) != _resumable(config.to_dict()):
+    raise checkpoint.CheckpointError(
+        f"checkpoint {saved_path} was written with a different config; resume with the config "
+        f"in {run_dir}/config.json")
+  save_config(config, os.path.join(run_dir, "config.json"))
+  return saved_path, saved
+
+
 def evaluate(environment, actor, episodes: int):
   returns = []
   for _ in range(episodes):
@@ -60,57 +81,76 @@ def evaluate(environment, actor, episodes: int):
   return float(np.mean(returns)), float(np.std(returns))
 
 
+class _Schedule:
+  """When to step the learner so that samples keep pace with inserts at `samples_per_insert`.
+
+  It starts from the replay table's own insert and sample counts (restored with the table from a
+  replay checkpoint, zero for an empty table), never from the learner's restored step count:
+  a resumed run without its replay would otherwise wait for samples that cannot exist.
+  """
+
+  def __init__(self, config: ExperimentConfig, client):
+    from bangbang_acme import replay
+    limiter = client.server_info()[replay.TABLE].rate_limiter_info
+    self.items = limiter.insert_stats.completed
+    self._sampled = limiter.sample_stats.completed
+    self._per_call = config.mpo.batch_size * config.mpo.steps_per_update
+    self._min_size = config.replay.min_replay_size
+    self._ratio = config.replay.samples_per_insert
+
+  def learner_calls_due(self) -> int:
+    due = max(0, self.items - self._min_size) * self._ratio
+    calls = max(0, int((due - self._sampled) // self._per_call))
+    self._sampled += calls * self._per_call
+    return calls
+
+
 def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
-        checkpoint_minutes: float = 10.0, quiet: bool = False) -> dict:
+        checkpoint_minutes: float = 10.0, quiet: bool = False, tensorboard: bool = True) -> dict:
   """Trains until `config.num_env_steps`; returns the final counts and evaluation."""
   import reverb
+  from bangbang_acme import replay
 
-  os.makedirs(run_dir, exist_ok=True)
   ckpt_dir = os.path.join(run_dir, "checkpoints")
-  saved_path, saved = checkpoint.latest(ckpt_dir) if resume else (None, None)
-  if not resume and os.path.exists(os.path.join(run_dir, "config.json")):
-    raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or "
-                          "choose another --run_dir")
-  if saved is not None and _resumable(saved["config"]) != _resumable(config.to_dict()):
-    raise checkpoint.CheckpointError(
-        f"checkpoint {saved_path} was written with a different config; resume with the config "
-        f"in {run_dir}/config.json")
-  save_config(config, os.path.join(run_dir, "config.json"))
+  saved_path, saved = prepare_run_dir(config, run_dir, resume)
 
   environment = builder.make_env(config)
   eval_environment = builder.make_env(config, builder.EVALUATION_SEED_OFFSET)
   networks = builder.make_networks(config, environment)
-  server = reverb.Server(builder.make_tables(config, environment), port=None)
+  server = builder.make_replay_server(config, environment, run_dir)
   address = f"localhost:{server.port}"
   client = reverb.Client(address)
+  schedule = _Schedule(config, client)  # before the dataset starts sampling ahead
   adder = builder.make_adder(config, client)
-  learner_log = CsvLogger(os.path.join(run_dir, "logs", "learner.csv"))
-  actor_log = CsvLogger(os.path.join(run_dir, "logs", "actor.csv"))
-  eval_log = CsvLogger(os.path.join(run_dir, "logs", "evaluator.csv"))
+  logs = {name: RunLogger(run_dir, name, step, tensorboard) for name, step in (
+      ("learner", "learner_steps"), ("actor", "env_steps"), ("evaluator", "env_steps"))}
   learner = builder.make_learner(config, networks, builder.make_iterator(config, address),
-                                 logger=learner_log)
+                                 logger=logs["learner"])
+  actor = builder.make_actor(config, networks, learner, adder)
+  evaluator = builder.make_evaluator_actor(config, networks, learner)
   counts = {"env_steps": 0, "episodes": 0, "learner_steps": 0}
   if saved is not None:
     learner.restore(saved["learner"])
+    if "actor" in saved:  # checkpoints before the actor state was saved lack it
+      actor.restore(saved["actor"])
     counts.update(saved["counts"])
-    print(f"resumed from {saved_path} at {counts['env_steps']} env steps", file=sys.stderr)
-  actor = builder.make_actor(config, networks, learner, adder)
-  evaluator = builder.make_evaluator_actor(config, networks, learner)
+    actor.update(wait=True)
+    print(f"resumed from {saved_path} at {counts['env_steps']} env steps, replay table of "
+          f"{client.server_info()[replay.TABLE].current_size} items", file=sys.stderr)
 
   period = config.replay.period(config.mpo.sequence_length)
-  sgd_per_call = config.mpo.batch_size * config.mpo.steps_per_update
   stop = _Stop()
-  start, last_ckpt, last_print = time.time(), time.time(), 0.0
-  steps_at_start = counts["env_steps"]
+  start = last_ckpt = time.time()
   next_eval = (counts["env_steps"] // config.eval_every + 1) * config.eval_every
   last_eval = (float("nan"), float("nan"))
-  # The replay table starts empty (it is not checkpointed): the sample/insert schedule counts
-  # this process's items and learner steps only, never the restored totals.
-  items = sgd_this_run = 0
+  progress = None if quiet else Progress(config.num_env_steps, counts["env_steps"])
 
   def save_checkpoint():
     checkpoint.save(ckpt_dir, counts["env_steps"], {
-        "learner": learner.save(), "counts": dict(counts), "config": config.to_dict()})
+        "learner": learner.save(), "actor": actor.save(), "counts": dict(counts),
+        "config": config.to_dict()})
+    if config.replay.checkpoint:
+      client.checkpoint()
 
   try:
     while counts["env_steps"] < config.num_env_steps and not stop.requested:
@@ -127,40 +167,36 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
         episode_steps += 1
         counts["env_steps"] += 1
         if episode_steps % period == 0:
-          items += 1
-        due = max(0, items - config.replay.min_replay_size) * config.replay.samples_per_insert
-        while sgd_this_run * config.mpo.batch_size + sgd_per_call <= due:
+          schedule.items += 1
+        for _ in range(schedule.learner_calls_due()):
           learner.step()
-          sgd_this_run += config.mpo.steps_per_update
           counts["learner_steps"] += config.mpo.steps_per_update
+        if progress is not None:
+          progress.update(counts["env_steps"], counts["learner_steps"], last_eval[0])
       if ts.last():
-        items += 1  # the zero-padded final sequence
+        schedule.items += 1  # the zero-padded final sequence
         counts["episodes"] += 1
-        actor_log.write({"env_steps": counts["env_steps"], "episodes": counts["episodes"],
-                         "episode_return": episode_return,
-                         "steps_per_second": episode_steps / max(time.time() - episode_start,
-                                                                 1e-9)})
+        logs["actor"].write({
+            "env_steps": counts["env_steps"], "episodes": counts["episodes"],
+            "episode_return": episode_return,
+            "steps_per_second": episode_steps / max(time.time() - episode_start, 1e-9)})
       due_eval = counts["env_steps"] >= min(next_eval, config.num_env_steps)
       if config.eval_episodes and due_eval:
         evaluator.update(wait=True)
         last_eval = evaluate(eval_environment, evaluator, config.eval_episodes)
-        eval_log.write({"env_steps": counts["env_steps"], "learner_steps": counts["learner_steps"],
-                        "return_mean": last_eval[0], "return_std": last_eval[1]})
+        logs["evaluator"].write({
+            "env_steps": counts["env_steps"], "learner_steps": counts["learner_steps"],
+            "return_mean": last_eval[0], "return_std": last_eval[1]})
         next_eval += config.eval_every
       if time.time() - last_ckpt > 60 * checkpoint_minutes:
         save_checkpoint()
         last_ckpt = time.time()
-      if not quiet and time.time() - last_print > 10:
-        last_print = time.time()
-        rate = (counts["env_steps"] - steps_at_start) / max(time.time() - start, 1e-9)
-        eta = (config.num_env_steps - counts["env_steps"]) / max(rate, 1e-9)
-        print(f"env steps {counts['env_steps']:>9}/{config.num_env_steps} | learner steps "
-              f"{counts['learner_steps']:>7} | eval return {last_eval[0]:8.1f} | "
-              f"{rate:6.0f} steps/s | ETA {eta / 60:5.1f} min", file=sys.stderr, flush=True)
   finally:
     stop.restore()
+    if progress is not None:
+      progress.close()
     save_checkpoint()
-    for log in (learner_log, actor_log, eval_log):
+    for log in logs.values():
       log.close()
     adder.reset()  # closes its trajectory writer before the server goes
     server.stop()

@@ -1,0 +1,338 @@
+"""The objects behind the distributed program's nodes, free of Launchpad so each can be tested
+alone: counter, learner, actor, evaluator, and the loop that runs one until it is told to stop.
+
+Every node takes `stop`, a `threading.Event` that Launchpad sets on SIGTERM/SIGINT (or a test
+sets by hand). Its work runs in a thread; the node's main thread only waits for `stop`, so a
+work thread blocked inside Reverb (a rate-limited insert or sample) never keeps a node from
+writing its final checkpoint and exiting.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+
+import jax
+import numpy as np
+from dm_control.rl.control import PhysicsError
+
+from bangbang_acme import builder, checkpoint
+from bangbang_acme.environments import NonFiniteError
+from bangbang_acme.experiment import ExperimentConfig
+from bangbang_acme.local import evaluate
+from bangbang_acme.run_dir import RunLogger, atomic_write
+
+COUNTER_FILE = "counter.json"
+# Episodes that end in these are dropped (logged), not fatal: the simulation diverged.
+EPISODE_ERRORS = (PhysicsError, NonFiniteError)
+
+
+def log(label: str, message: str):
+  print(f"[{time.strftime('%H:%M:%S')} {label}] {message}", file=sys.stderr, flush=True)
+
+
+def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
+  """Stops this process when its parent (the launcher) is gone, e.g. after a SIGKILL of the
+  launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the
+  node's normal stop (final checkpoint); if that has not ended it in 20 s, it exits hard."""
+  parent = os.getppid()
+
+  def poll():
+    while not stop.wait(interval):
+      if os.getppid() != parent:
+        log(label, f"launcher (pid {parent}) is gone: stopping")
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(20)
+        os._exit(1)
+
+  threading.Thread(target=poll, name=f"{label}-parent-watch", daemon=True).start()
+
+
+def run_until_stopped(label: str, work, stop: threading.Event, final=None, watchdog=None,
+                      when_done=None):
+  """Runs `work()` in a thread until it returns or `stop` is set, calling `watchdog()` every
+  second meanwhile; then `when_done()` if the work finished by itself, and `final()`
+  (checkpoints, log flushes), both in the calling thread (Launchpad's context, which `lp.stop`
+  needs, lives there). A failure in `work` is printed and re-raised here, so the node exits
+  non-zero and Launchpad stops the program."""
+  failure = []
+
+  def target():
+    try:
+      work()
+    except BaseException as e:  # reported by the main thread
+      failure.append(e)
+      log(label, "failed:\n" + traceback.format_exc())
+
+  thread = threading.Thread(target=target, name=f"{label}-work", daemon=True)
+  thread.start()
+  while thread.is_alive() and not stop.wait(1.0):
+    if watchdog is not None:
+      watchdog()
+  finished = not stop.is_set() and not failure
+  stop.set()  # a work loop that ended on its own ends the node's other threads too
+  if finished and when_done is not None:
+    when_done()
+  if final is not None:
+    final()
+  if failure:
+    raise RuntimeError(f"{label} failed: {failure[0]!r} (traceback above)")
+  log(label, "stopped")
+
+
+class CounterNode:
+  """Acme's `Counter`, saved to `<run_dir>/counter.json` every `save_seconds` and at stop;
+  restored from it on resume."""
+
+  def __init__(self, run_dir: str, stop: threading.Event, resume: bool = False,
+               save_seconds: float = 5.0):
+    from acme.utils import counting
+    import json
+    self._json = json
+    self._path = os.path.join(run_dir, COUNTER_FILE)
+    self._counter = counting.Counter(time_delta=0.0)
+    if resume and os.path.exists(self._path):
+      try:
+        with open(self._path) as f:
+          self._counter.restore(json.load(f))
+      except (ValueError, KeyError) as e:
+        raise checkpoint.CheckpointError(
+            f"counter checkpoint {self._path} is corrupt ({e}); restore it or delete it to "
+            "count from zero") from None
+    self._stop = stop
+    self._save_seconds = save_seconds
+    self._lock = threading.Lock()
+
+  def increment(self, **counts) -> dict:
+    with self._lock:
+      return self._counter.increment(**counts)
+
+  def get_counts(self) -> dict:
+    with self._lock:
+      return self._counter.get_counts()
+
+  def save(self):
+    with self._lock:
+      state = self._counter.save()
+    atomic_write(self._path, self._json.dumps(state))
+
+  def run(self):
+    watch_parent("counter", self._stop)
+    run_until_stopped("counter", lambda: self._stop.wait(), self._stop, final=self.save,
+                      watchdog=self._periodic_save())
+
+  def _periodic_save(self):
+    last = [time.time()]
+
+    def tick():
+      if time.time() - last[0] >= self._save_seconds:
+        self.save()
+        last[0] = time.time()
+    return tick
+
+
+class LearnerNode:
+  """The learner, stepping as fast as replay allows; the actors' and evaluator's variable source.
+  Checkpoints every `checkpoint_minutes` and at stop; warns when no batch came for a while."""
+
+  def __init__(self, config: ExperimentConfig, run_dir: str, replay_address: str, counter,
+               stop: threading.Event, resume: bool = False, checkpoint_minutes: float = 10.0,
+               starved_seconds: float = 60.0):
+    self._config = config
+    self._run_dir = run_dir
+    self._ckpt_dir = os.path.join(run_dir, "checkpoints")
+    self._stop = stop
+    self._checkpoint_seconds = 60 * checkpoint_minutes
+    self._starved_seconds = starved_seconds
+    environment = builder.make_env(config)
+    networks = builder.make_networks(config, environment)
+    self._logger = RunLogger(run_dir, "learner", "learner_steps")
+    self._learner = builder.make_learner(
+        config, networks, builder.make_iterator(config, replay_address),
+        logger=self._logger, counter=counter)
+    if resume:
+      path, saved = checkpoint.latest(self._ckpt_dir)
+      if saved is not None:
+        self._learner.restore(saved["learner"])
+        log("learner", f"restored {path} at learner step {int(saved['learner'].steps)}")
+    self._last_step = time.time()
+    self._last_warning = 0.0
+
+  def get_variables(self, names):
+    return jax.device_get(self._learner.get_variables(names))
+
+  def step(self):
+    """One learner update (tests drive the learner by hand with this)."""
+    self._learner.step()
+    self._last_step = time.time()
+
+  def save(self) -> str:
+    state = self._learner.save()
+    return checkpoint.save(self._ckpt_dir, int(state.steps), {
+        "learner": state, "config": self._config.to_dict()})
+
+  def run(self):
+    watch_parent("learner", self._stop)
+    last_ckpt = [time.time()]
+
+    def work():
+      while not self._stop.is_set():
+        self.step()
+        if time.time() - last_ckpt[0] > self._checkpoint_seconds:
+          self.save()
+          last_ckpt[0] = time.time()
+
+    def final():
+      path = self.save()
+      log("learner", f"final checkpoint {path}")
+      self._logger.close()
+
+    run_until_stopped("learner", work, self._stop, final=final, watchdog=self.check_starved)
+
+  def check_starved(self):
+    """Reports, once per `starved_seconds`, that no batch has come for that long."""
+    now = time.time()
+    waited = now - self._last_step
+    if waited >= self._starved_seconds and now - self._last_warning >= self._starved_seconds:
+      self._last_warning = now
+      log("learner", f"no samples for {waited:.0f} s: the replay table is below "
+          f"min_replay_size ({self._config.replay.min_replay_size}) or the rate limiter is "
+          "waiting for inserts. Check the actors' logs.")
+      return True
+    return False
+
+
+class ActorNode:
+  """An environment loop writing sequences into replay, until the counter reaches the step
+  limit (checked before each episode: at most one episode of overshoot per actor)."""
+
+  def __init__(self, config: ExperimentConfig, run_dir: str, actor_id: int, replay_address: str,
+               variable_source, counter, stop: threading.Event, environment=None):
+    import reverb
+    self._config = config
+    self._id = actor_id
+    self._label = f"actor_{actor_id}"
+    self._stop = stop
+    self._counter = counter
+    self._environment = environment or builder.make_env(config, seed_offset=actor_id)
+    networks = builder.make_networks(config, self._environment)
+    self._client = reverb.Client(replay_address)
+    self._adder = builder.make_adder(config, self._client)
+    self._actor = builder.make_actor(config, networks, variable_source, self._adder, actor_id)
+    self._logger = RunLogger(run_dir, self._label, "env_steps")
+    self.dropped_episodes = 0
+
+  def run_episode(self) -> dict:
+    """One episode; its steps reach the counter at the end. A diverged simulation drops the
+    episode (sequences already written stay: each is a valid piece of experience)."""
+    start, steps, episode_return = time.time(), 0, 0.0
+    try:
+      ts = self._environment.reset()
+      self._actor.observe_first(ts)
+      while not ts.last() and not self._stop.is_set():
+        action = self._actor.select_action(ts.observation)
+        ts = self._environment.step(action)
+        self._actor.observe(action, ts)
+        self._actor.update()
+        steps += 1
+        episode_return += ts.reward
+    except EPISODE_ERRORS as e:
+      self.dropped_episodes += 1
+      log(self._label, f"episode dropped after {steps} steps: {type(e).__name__}: {e}")
+      self._new_adder()
+      counts = self._counter.increment(env_steps=steps, dropped_episodes=1)
+      return dict(counts, episode_return=float("nan"), dropped=True)
+    if not ts.last():  # stopped mid-episode
+      return {}
+    counts = self._counter.increment(env_steps=steps, episodes=1)
+    row = {"env_steps": int(counts["env_steps"]), "episodes": int(counts["episodes"]),
+           "episode_return": episode_return,
+           "steps_per_second": steps / max(time.time() - start, 1e-9)}
+    self._logger.write(row)
+    return row
+
+  def _new_adder(self):
+    """An adder after a cut-off episode: Reverb's writer keeps the cut step's partial data, so
+    a reset alone would make the next `add_first` fail."""
+    self._adder.reset()
+    self._adder = builder.make_adder(self._config, self._client)
+    self._actor.replace_adder(self._adder)
+
+  def run(self):
+    watch_parent(self._label, self._stop)
+
+    def work():
+      while not self._stop.is_set():
+        if self._counter.get_counts().get("env_steps", 0) >= self._config.num_env_steps:
+          log(self._label, "step limit reached; waiting for the program to stop")
+          self._stop.wait()
+          return
+        self.run_episode()
+
+    def final():
+      self._logger.close()
+
+    run_until_stopped(self._label, work, self._stop, final=final)
+
+
+class EvaluatorNode:
+  """The greedy policy, evaluated each time the counter passes a multiple of `eval_every` env
+  steps (polled every `poll_seconds`, so never back to back), and once more at the step limit,
+  after which it asks the program to stop (`stop_program`)."""
+
+  def __init__(self, config: ExperimentConfig, run_dir: str, variable_source, counter,
+               stop: threading.Event, stop_program=None, poll_seconds: float = 1.0):
+    self._config = config
+    self._counter = counter
+    self._stop = stop
+    self._stop_program = stop_program
+    self._poll = poll_seconds
+    self._environment = builder.make_env(config, builder.EVALUATION_SEED_OFFSET)
+    networks = builder.make_networks(config, self._environment)
+    self._actor = builder.make_evaluator_actor(config, networks, variable_source)
+    self._logger = RunLogger(run_dir, "evaluator", "env_steps")
+
+  def evaluate(self, counts: dict) -> dict:
+    self._actor.update(wait=True)
+    try:
+      mean, std = evaluate(self._environment, self._actor, self._config.eval_episodes)
+    except EPISODE_ERRORS as e:
+      log("evaluator", f"evaluation dropped: {type(e).__name__}: {e}")
+      return {}
+    row = {"env_steps": int(counts.get("env_steps", 0)),
+           "learner_steps": int(counts.get("learner_steps", 0)),
+           "return_mean": mean, "return_std": std}
+    self._logger.write(row)
+    log("evaluator", f"env steps {row['env_steps']}, learner steps {row['learner_steps']}: "
+        f"return {mean:.1f} ± {std:.1f}")
+    return row
+
+  def poll(self, next_eval: int) -> int:
+    """Evaluates if due; returns the next threshold (0 once the step limit has been handled)."""
+    counts = self._counter.get_counts()
+    steps = counts.get("env_steps", 0)
+    done = steps >= self._config.num_env_steps
+    if self._config.eval_episodes and (steps >= next_eval or done):
+      self.evaluate(counts)
+    if done:
+      log("evaluator", f"step limit {self._config.num_env_steps} reached at {steps} env steps; "
+          "stopping the program")
+      return 0
+    while next_eval <= steps:
+      next_eval += self._config.eval_every
+    return next_eval
+
+  def run(self):
+    watch_parent("evaluator", self._stop)
+
+    def work():
+      steps = self._counter.get_counts().get("env_steps", 0)
+      next_eval = (steps // self._config.eval_every + 1) * self._config.eval_every
+      while next_eval and not self._stop.wait(self._poll):
+        next_eval = self.poll(next_eval)
+
+    run_until_stopped("evaluator", work, self._stop, final=self._logger.close,
+                      when_done=self._stop_program)
