@@ -2,14 +2,19 @@
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: setup train test test-all bench clean-venv
+.PHONY: setup train train-local test test-all bench clean-venv
 
 setup:
 	@bash scripts/setup_env.sh
 
-## Train bang-bang MPO on cartpole swing-up in one process (pass more flags with ARGS="...").
+## Train bang-bang MPO on cartpole swing-up as a Launchpad program: replay, counter, learner,
+## 2 actors and an evaluator, each a local process (pass more flags with ARGS="...").
 ARGS ?=
 train: setup
+	.venv/bin/bangbang-launch --config configs/cartpole_swingup.toml --num_actors 2 $(ARGS)
+
+## The same experiment in one process.
+train-local: setup
 	.venv/bin/bangbang-train --config configs/cartpole_swingup.toml $(ARGS)
 
 ## The default suite (~minutes on 2 cores). CI runs exactly this.
@@ -23,6 +28,8 @@ test-all: setup
 clean-venv:
 	rm -rf .venv
 
-## Learner throughput (prints ratios measured side by side).
+## Learner, actor and program throughput (each prints ratios measured side by side).
 bench: setup
 	$(PY) bench/learner.py
+	$(PY) bench/actor.py
+	$(PY) bench/throughput.py

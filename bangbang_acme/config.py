@@ -18,16 +18,19 @@ class MPOConfig:
   # E-step.
   num_samples: int = 20               # N actions per state from the target policy
   epsilon: float = 0.1                # KL bound of the non-parametric policy (temperature dual)
-  init_temperature: float = 10.0
+  # Initial duals as in Acme's TF MPO loss, the one the paper extended (softplus(1) ~ 1.3; we
+  # take 1.0). Starting the temperature at 10 cost ~1500 learner steps on cartpole before the
+  # E-step weights moved off uniform (kl/nonparametric < 1e-3 until then).
+  init_temperature: float = 1.0
 
   # M-step constraints, KL(target || online).
   epsilon_mean: float = 0.0025        # Gaussian mean
   epsilon_stddev: float = 1e-6        # Gaussian stddev
   epsilon_categorical: float = 0.1    # categorical heads (the paper's bound)
   per_dim_constraining: bool = True   # one α per action dimension
-  init_alpha_mean: float = 10.0
+  init_alpha_mean: float = 1.0
   init_alpha_stddev: float = 1000.0
-  init_alpha_categorical: float = 10.0
+  init_alpha_categorical: float = 1.0
 
   # Out-of-bounds action penalty for the Gaussian (multi-objective MPO, Abdolmaleki et al. 2020).
   action_penalization: bool = True

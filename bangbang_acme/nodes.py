@@ -39,6 +39,7 @@ def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
   launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the
   node's normal stop (final checkpoint); if that has not ended it in 20 s, it exits hard."""
   parent = os.getppid()
+  log(label, f"pid {os.getpid()}, launcher pid {parent}")
 
   def poll():
     while not stop.wait(interval):
@@ -205,6 +206,27 @@ class LearnerNode:
     return False
 
 
+class TimedSource:
+  """A variable source that records how long each fetch took (seconds), for the actor logs."""
+
+  def __init__(self, source):
+    self._source = source
+    self.durations = []
+
+  def get_variables(self, names):
+    start = time.perf_counter()
+    variables = self._source.get_variables(names)
+    self.durations.append(time.perf_counter() - start)
+    return variables
+
+  def percentiles_ms(self) -> dict:
+    """p50/p99 of the fetches since the last call (NaN if none), then forgets them."""
+    d, self.durations = np.asarray(self.durations) * 1e3, []
+    if not d.size:
+      return {"fetch_ms_p50": float("nan"), "fetch_ms_p99": float("nan")}
+    return {"fetch_ms_p50": float(np.percentile(d, 50)), "fetch_ms_p99": float(np.percentile(d, 99))}
+
+
 class ActorNode:
   """An environment loop writing sequences into replay, until the counter reaches the step
   limit (checked before each episode: at most one episode of overshoot per actor)."""
@@ -221,7 +243,8 @@ class ActorNode:
     networks = builder.make_networks(config, self._environment)
     self._client = reverb.Client(replay_address)
     self._adder = builder.make_adder(config, self._client)
-    self._actor = builder.make_actor(config, networks, variable_source, self._adder, actor_id)
+    self._source = TimedSource(variable_source)
+    self._actor = builder.make_actor(config, networks, self._source, self._adder, actor_id)
     self._logger = RunLogger(run_dir, self._label, "env_steps")
     self.dropped_episodes = 0
 
@@ -250,7 +273,8 @@ class ActorNode:
     counts = self._counter.increment(env_steps=steps, episodes=1)
     row = {"env_steps": int(counts["env_steps"]), "episodes": int(counts["episodes"]),
            "episode_return": episode_return,
-           "steps_per_second": steps / max(time.time() - start, 1e-9)}
+           "steps_per_second": steps / max(time.time() - start, 1e-9),
+           **self._source.percentiles_ms()}
     self._logger.write(row)
     return row
 

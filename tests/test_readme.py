@@ -18,6 +18,8 @@ def test_quick_start_commands_exist_and_ci_runs_the_test_command():
   assert commands == ["make train", "make test"]
   targets = re.findall(r"^([a-z-]+):", read("Makefile"), re.M)
   assert "train" in targets and "test" in targets
+  train = read("Makefile").split("\ntrain:", 1)[1].split("\n\n", 1)[0]
+  assert "bangbang-launch" in train and "--num_actors 2" in train  # the distributed program
   ci = [line.strip() for line in read(".ci/run").splitlines()
         if line.strip() and not line.startswith("#")]
   assert "make test" in ci
