@@ -103,7 +103,6 @@ def test_step_limited_run_with_two_actors(tmp_path, start):
   assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))
 
 
-@pytest.mark.slow  # 7.5 min here, measured beside two training runs; `make test-all`
 def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):
   run_dir = str(tmp_path / "run")
   # Ctrl-C (SIGINT to the launcher): exit 0, every node gone within ~10 s, final checkpoints.
@@ -143,7 +142,6 @@ def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):
   assert int(checkpoint.load(newest)["learner"].steps) >= int(saved.steps)
 
 
-@pytest.mark.slow  # 2.7 min here, measured beside two training runs; `make test-all`
 def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path, start):
   run_dir = str(tmp_path / "run")
   process = start(run_dir, "--num_env_steps", "1000000")
