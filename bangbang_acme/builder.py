@@ -47,17 +47,14 @@ def make_replay_checkpointer(config: ExperimentConfig, run_dir: str):
   return reverb.checkpointers.DefaultCheckpointer(os.path.join(run_dir, "replay"))
 
 
-def make_replay_server(config: ExperimentConfig, environment, run_dir: str, port=None):
-  """An in-process Reverb server with the experiment's table, restored from the run directory's
-  replay checkpoint if there is one."""
+def make_replay_server(config: ExperimentConfig, environment, run_dir: str):
+  """An in-process Reverb server on a free port with the experiment's table, restored from the
+  run directory's replay checkpoint if there is one."""
   import reverb
   try:
-    return reverb.Server(make_tables(config, environment), port=port,
+    return reverb.Server(make_tables(config, environment), port=None,
                          checkpointer=make_replay_checkpointer(config, run_dir))
   except Exception as e:  # Reverb raises RuntimeError / ValueError from C++
-    if "Address already in use" in str(e) or "Failed to BuildAndStart" in str(e):
-      raise RuntimeError(f"cannot start the replay server on port {port}: it is in use. "
-                         "Choose another port or stop the process holding it.") from None
     raise checkpoint.CheckpointError(
         f"the replay checkpoint in {os.path.join(run_dir, 'replay')} does not load ({e}). "
         "Move that folder away to resume with an empty replay table.") from None

@@ -8,6 +8,7 @@ writing its final checkpoint and exiting.
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
@@ -91,8 +92,6 @@ class CounterNode:
   def __init__(self, run_dir: str, stop: threading.Event, resume: bool = False,
                save_seconds: float = 5.0):
     from acme.utils import counting
-    import json
-    self._json = json
     self._path = os.path.join(run_dir, COUNTER_FILE)
     self._counter = counting.Counter(time_delta=0.0)
     if resume and os.path.exists(self._path):
@@ -105,6 +104,7 @@ class CounterNode:
             "count from zero") from None
     self._stop = stop
     self._save_seconds = save_seconds
+    self._last_save = time.time()
     self._lock = threading.Lock()
 
   def increment(self, **counts) -> dict:
@@ -118,21 +118,17 @@ class CounterNode:
   def save(self):
     with self._lock:
       state = self._counter.save()
-    atomic_write(self._path, self._json.dumps(state))
+    self._last_save = time.time()
+    atomic_write(self._path, json.dumps(state))
 
   def run(self):
     watch_parent("counter", self._stop)
-    run_until_stopped("counter", lambda: self._stop.wait(), self._stop, final=self.save,
-                      watchdog=self._periodic_save())
+    run_until_stopped("counter", self._stop.wait, self._stop, final=self.save,
+                      watchdog=self._save_if_due)
 
-  def _periodic_save(self):
-    last = [time.time()]
-
-    def tick():
-      if time.time() - last[0] >= self._save_seconds:
-        self.save()
-        last[0] = time.time()
-    return tick
+  def _save_if_due(self):
+    if time.time() - self._last_save >= self._save_seconds:
+      self.save()
 
 
 class LearnerNode:

@@ -28,17 +28,21 @@ class Progress:
                        dynamic_ncols=True, mininterval=0.5, smoothing=0.05)
 
   def update(self, env_steps: int, learner_steps: int, eval_return: float):
+    """Cheap to call every env step: it formats and draws only when a redraw is due."""
     if self._learner_start is None:
       self._learner_start = learner_steps
-    elapsed = max(time.time() - self._start, 1e-9)
+    now = time.time()
+    if now - self._last_line < (0.5 if self._bar is not None else self._interval):
+      return
+    self._last_line = now
+    elapsed = max(now - self._start, 1e-9)
     sgd_rate = (learner_steps - self._learner_start) / elapsed
     shown = "-" if eval_return != eval_return else f"{eval_return:.1f}"  # NaN: none yet
     status = f"learner steps {learner_steps} ({sgd_rate:.1f}/s) | eval return {shown}"
     if self._bar is not None:
       self._bar.set_postfix_str(status, refresh=False)
       self._bar.update(env_steps - self._steps)
-    elif time.time() - self._last_line >= self._interval:
-      self._last_line = time.time()
+    else:
       rate = (env_steps - self._initial) / elapsed
       eta = (self._total - env_steps) / max(rate, 1e-9)
       eta = f"{eta / 60:5.1f} min" if rate > 0 else "-"

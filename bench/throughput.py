@@ -16,7 +16,6 @@ Each program runs for --seconds after its first completed episode, then gets SIG
 import argparse
 import csv
 import glob
-import json
 import multiprocessing
 import os
 import signal
@@ -26,6 +25,8 @@ import tempfile
 import time
 
 import numpy as np
+
+from bangbang_acme.launcher import read_counts
 
 
 def raw_worker(task, seconds, queue):
@@ -57,14 +58,6 @@ def raw_steps_per_second(task, processes, seconds):
   return sum(rates)
 
 
-def counts(run_dir):
-  try:
-    with open(os.path.join(run_dir, "counter.json")) as f:
-      return json.load(f)["counts"]
-  except (OSError, ValueError, KeyError):
-    return {}
-
-
 def run_program(args, num_actors, overrides):
   """(env steps/s, learner steps/s, actor log rows) over `args.seconds` of a running program."""
   run_dir = os.path.join(tempfile.mkdtemp(), "run")
@@ -77,13 +70,13 @@ def run_program(args, num_actors, overrides):
                              start_new_session=True)
   try:
     deadline = time.time() + 600
-    while counts(run_dir).get("env_steps", 0) == 0 or "learner_steps" not in counts(run_dir):
+    while read_counts(run_dir).get("env_steps", 0) == 0 or "learner_steps" not in read_counts(run_dir):
       if time.time() > deadline or process.poll() is not None:
         raise RuntimeError(f"the program did not start; see {run_dir}/nodes")
       time.sleep(1)
-    first, start = counts(run_dir), time.time()
+    first, start = read_counts(run_dir), time.time()
     time.sleep(args.seconds)
-    last, elapsed = counts(run_dir), time.time() - start
+    last, elapsed = read_counts(run_dir), time.time() - start
   finally:
     process.send_signal(signal.SIGINT)
     try:
