@@ -79,13 +79,13 @@ class Actor:
     """The actor's sampling state, for checkpoints."""
     if self._backend == "numpy":
       return {"rng": self._rng.bit_generator.state}
-    return {"key": np.asarray(self._key)}
+    return {"key": np.asarray(self._key).tolist()}  # JSON, like the numpy RNG's state
 
   def restore(self, state: dict):
     if self._backend == "numpy" and "rng" in state:
       self._rng.bit_generator.state = state["rng"]
     elif self._backend == "jax" and "key" in state:
-      self._key = jnp.asarray(state["key"])
+      self._key = jnp.asarray(state["key"], dtype=jnp.uint32)
 
   def update(self, wait: bool = False):
     """Pulls fresh parameters every `variable_update_period` calls (and always when waiting)."""

@@ -47,12 +47,12 @@ def make_replay_checkpointer(config: ExperimentConfig, run_dir: str):
   return reverb.checkpointers.DefaultCheckpointer(os.path.join(run_dir, "replay"))
 
 
-def make_replay_server(config: ExperimentConfig, environment, run_dir: str):
-  """An in-process Reverb server on a free port with the experiment's table, restored from the
-  run directory's replay checkpoint if there is one."""
+def make_replay_server(config: ExperimentConfig, environment, run_dir: str, port=None):
+  """A Reverb server with the experiment's table on `port` (None: a free one), restored from
+  the run directory's replay checkpoint if there is one. Both runners make it here."""
   import reverb
   try:
-    return reverb.Server(make_tables(config, environment), port=None,
+    return reverb.Server(make_tables(config, environment), port=port,
                          checkpointer=make_replay_checkpointer(config, run_dir))
   except Exception as e:  # Reverb raises RuntimeError / ValueError from C++
     raise checkpoint.CheckpointError(

@@ -48,14 +48,47 @@ def _experiment(args, prog: str):
   fields = {k: getattr(args, k) for k in ("task", "policy", "seed", "num_env_steps",
                                            "eval_every", "eval_episodes")
             if getattr(args, k) is not None}
+  if args.resume:
+    if not args.run_dir:
+      raise ValueError("--resume needs the --run_dir of the run to continue")
+    return resumed_config(args.run_dir, args.config, args.overrides, fields), args.run_dir
   config = load_config(args.config, args.overrides, **fields)
   parse_task(config.task)
-  if args.resume and not args.run_dir:
-    raise ValueError("--resume needs the --run_dir of the run to continue")
   run_dir = args.run_dir or os.path.join(
       "runs", f"{config.task.replace(':', '_')}-{config.head.name.replace(':', '')}"
       f"-{config.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
   return config, run_dir
+
+
+def resumed_config(run_dir: str, path=None, overrides=(), fields=None):
+  """The config of the run in `run_dir` (its config.json), with budget keys (num_env_steps,
+  eval_every, eval_episodes) changed as asked. A `--config` file or `--set` that changes the
+  experiment itself is a ValueError listing each difference."""
+  import json
+  from bangbang_acme.experiment import BUDGET_KEYS, config_from_dict, differences, load_config
+  saved_path = os.path.join(run_dir, "config.json")
+  if not os.path.isdir(run_dir):
+    raise ValueError(f"--resume: {run_dir} does not exist; pass the --run_dir of an existing "
+                     "run, or leave out --resume to start a new one there")
+  if not os.path.exists(saved_path):
+    raise ValueError(f"--resume: {run_dir} holds no run to resume (no config.json)")
+  try:
+    with open(saved_path) as f:
+      saved = config_from_dict(json.load(f))
+  except (OSError, json.JSONDecodeError) as e:
+    raise ValueError(f"--resume: cannot read {saved_path} ({e}); restore it, or start a new "
+                     "run directory") from None
+  # Without --config the saved config is the base; with it, the file's experiment must be
+  # the saved one.
+  given = load_config(path, overrides, base=None if path else saved, **(fields or {}))
+  changed = differences(saved, given, ignore=BUDGET_KEYS)
+  if changed:
+    raise ValueError(
+        f"--resume: the run in {run_dir} was made with another config; only "
+        f"{', '.join(BUDGET_KEYS)} may change on resume. Differences (saved -> given):\n  "
+        + "\n  ".join(changed) + "\nLeave out --config to resume with the saved one "
+        f"({saved_path}).")
+  return given
 
 
 def main(argv=None) -> int:
@@ -65,10 +98,11 @@ def main(argv=None) -> int:
   except ValueError as e:
     return _error("bangbang-train", e)
   from bangbang_acme import checkpoint, local
+  from bangbang_acme.run_dir import RunDirError
   try:
     result = local.run(config, run_dir, resume=args.resume,
                        checkpoint_minutes=args.checkpoint_minutes)
-  except (checkpoint.CheckpointError, FileExistsError) as e:
+  except (checkpoint.CheckpointError, FileExistsError, RunDirError) as e:
     return _error("bangbang-train", e)
   print(f"done: {result['env_steps']} env steps, {result['learner_steps']} learner steps, "
         f"eval return {result['eval_return_mean']:.1f} ± {result['eval_return_std']:.1f}, "
@@ -77,6 +111,12 @@ def main(argv=None) -> int:
 
 
 def main_distributed(argv=None) -> int:
+  # First, before anything slow is imported: a Ctrl-C or SIGTERM from here on is a request that
+  # the launcher acts on (never an exception that a callback could swallow), and a closed
+  # stdout/stderr cannot break it (bangbang_acme.stopping).
+  from bangbang_acme import stopping
+  stopping.safe_stdio()
+  stop = stopping.StopRequest.install()
   parser = _parser("bangbang-launch", "Train MPO as a Launchpad program on this machine: a "
                    "Reverb replay server, a counter, the learner, N actors and an evaluator, "
                    "each its own process (logs in <run_dir>/nodes/).")
@@ -89,10 +129,11 @@ def main_distributed(argv=None) -> int:
   except ValueError as e:
     return _error("bangbang-launch", e)
   from bangbang_acme import checkpoint, launcher
+  from bangbang_acme.run_dir import RunDirError
   try:
     return launcher.run(config, run_dir, num_actors=args.num_actors, resume=args.resume,
-                        checkpoint_minutes=args.checkpoint_minutes)
-  except (checkpoint.CheckpointError, FileExistsError, ImportError) as e:
+                        checkpoint_minutes=args.checkpoint_minutes, stop=stop)
+  except (checkpoint.CheckpointError, FileExistsError, ImportError, RunDirError) as e:
     return _error("bangbang-launch", e)
 
 

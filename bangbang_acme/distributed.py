@@ -4,19 +4,22 @@ The only module that imports Launchpad. Every node is built by the same builder 
 single-process runner (through `bangbang_acme.nodes`), from the same `ExperimentConfig`.
 
     program = make_program(config, run_dir, num_actors=2)
-    launch(program, run_dir)   # local_mp, one log file per node under <run_dir>/nodes/
+    processes = launch(program, run_dir)  # local_mp, one log file per node under <run_dir>/nodes/
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import os
+import time
 
 import launchpad as lp
 from launchpad.launch import worker_manager
 from launchpad.launch.run_locally import launch_local_output_to_files
 from launchpad.nodes.python.local_multi_processing import PythonProcess
 
-from bangbang_acme import builder, nodes
+from bangbang_acme import builder, nodes, stopping
 from bangbang_acme.experiment import ExperimentConfig
 
 NODE_LOG_DIR = "nodes"  # in the run directory: <group>/<index> per node process
@@ -24,25 +27,50 @@ GROUPS = ("replay", "counter", "learner", "actor", "evaluator")
 
 
 class ReplayNode(lp.ReverbNode):
-  """Launchpad's Reverb node, plus a checkpoint when the program stops (upstream's node only
-  checkpoints on its timer) and the parent watch that every node has."""
+  """Launchpad's Reverb node with the server made by the builder (the single-process runner's
+  code path: its checkpoint errors say what to do), a checkpoint every `checkpoint_minutes` and
+  at stop, the parent watch that every node has, and exit code 0 only once the final checkpoint
+  is written."""
+
+  def __init__(self, config: ExperimentConfig, run_dir: str, checkpoint_minutes: float):
+    super().__init__(functools.partial(_tables, config))
+    self._config = config
+    self._run_dir = run_dir
+    self._minutes = max(1, round(checkpoint_minutes))
 
   def run(self):
-    import reverb
     from launchpad import address as lp_address
+    stopping.starting()
     stop = lp.stop_event()
+    port = lp_address.get_port_from_address(self._address.resolve())
+    try:
+      server = builder.make_replay_server(self._config, builder.make_env(self._config),
+                                          self._run_dir, port=port)
+    except Exception as e:  # a corrupt replay checkpoint, a port in use
+      nodes.log("replay", f"failed: {type(e).__name__}: {e}")
+      if stopping.in_node_process():
+        stopping.end_process(1)
+      raise
     nodes.watch_parent("replay", stop)
-    server = reverb.Server(
-        tables=self._priority_tables_fn(),
-        port=lp_address.get_port_from_address(self._address.resolve()),
-        checkpointer=self._checkpoint_ctor() if self._checkpoint_ctor else None)
     client = server.localhost_client()
-    minutes = self._checkpoint_time_delta_minutes
-    while not stop.wait(60 * minutes if minutes else None):
-      client.checkpoint()
-    if self._checkpoint_ctor is not None:
-      nodes.log("replay", f"final checkpoint {client.checkpoint()}")
-    server.stop()
+
+    def checkpoint():
+      if self._config.replay.checkpoint:
+        nodes.log("replay", f"checkpoint {client.checkpoint()}")
+
+    nodes.run_until_stopped("replay", stop.wait, stop, final=checkpoint, exit_process=stopping.in_node_process(),
+                            watchdog=_every(60 * self._minutes, checkpoint))
+
+
+def _every(seconds: float, function):
+  """A watchdog that calls `function` once every `seconds`."""
+  last = [time.time()]
+
+  def tick():
+    if time.time() - last[0] >= seconds:
+      last[0] = time.time()
+      function()
+  return tick
 
 
 def _tables(config: ExperimentConfig):
@@ -50,23 +78,30 @@ def _tables(config: ExperimentConfig):
 
 
 def _counter(run_dir, resume):
-  return nodes.CounterNode(run_dir, lp.stop_event(), resume=resume)
+  stopping.starting()
+  return nodes.CounterNode(run_dir, lp.stop_event(), resume=resume,
+                           exit_process=stopping.in_node_process())
 
 
 def _learner(config, run_dir, replay_client, counter, resume, checkpoint_minutes):
+  stopping.starting()
   return nodes.LearnerNode(config, run_dir, replay_client.server_address, counter,
                            lp.stop_event(), resume=resume,
-                           checkpoint_minutes=checkpoint_minutes)
+                           checkpoint_minutes=checkpoint_minutes,
+                           exit_process=stopping.in_node_process())
 
 
 def _actor(config, run_dir, actor_id, replay_client, learner, counter):
+  stopping.starting()
   return nodes.ActorNode(config, run_dir, actor_id, replay_client.server_address, learner,
-                         counter, lp.stop_event())
+                         counter, lp.stop_event(), exit_process=stopping.in_node_process())
 
 
 def _evaluator(config, run_dir, learner, counter):
+  stopping.starting()
   return nodes.EvaluatorNode(config, run_dir, learner, counter, lp.stop_event(),
-                             stop_program=lp.stop)
+                             stop_program=lp.stop,
+                             exit_process=stopping.in_node_process())
 
 
 def make_program(config: ExperimentConfig, run_dir: str, *, num_actors: int = 2,
@@ -75,12 +110,8 @@ def make_program(config: ExperimentConfig, run_dir: str, *, num_actors: int = 2,
     raise ValueError(f"num_actors must be >= 1, got {num_actors}")
   run_dir = os.path.abspath(run_dir)
   program = lp.Program("bangbang_mpo")
-  checkpointer = (functools.partial(builder.make_replay_checkpointer, config, run_dir)
-                  if config.replay.checkpoint else None)
   with program.group("replay"):
-    replay = program.add_node(ReplayNode(
-        functools.partial(_tables, config), checkpoint_ctor=checkpointer,
-        checkpoint_time_delta_minutes=max(1, round(checkpoint_minutes))))
+    replay = program.add_node(ReplayNode(config, run_dir, checkpoint_minutes))
   with program.group("counter"):
     counter = program.add_node(lp.CourierNode(_counter, run_dir, resume))
   with program.group("learner"):
@@ -97,23 +128,39 @@ def make_program(config: ExperimentConfig, run_dir: str, *, num_actors: int = 2,
 
 def local_resources(learner_device: bool = True) -> dict:
   """Per-group process settings: only the learner may see an accelerator; every process takes
-  accelerator memory as needed rather than preallocating it."""
+  accelerator memory as needed rather than preallocating it; each knows it is a node."""
   cpu_only = {"CUDA_VISIBLE_DEVICES": "", "JAX_PLATFORMS": "cpu",
-              "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+              "XLA_PYTHON_CLIENT_PREALLOCATE": "false", stopping.NODE_ENV: "1"}
   resources = {group: PythonProcess(env=dict(cpu_only)) for group in GROUPS}
   if learner_device:
-    resources["learner"] = PythonProcess(env={"XLA_PYTHON_CLIENT_PREALLOCATE": "false"})
+    resources["learner"] = PythonProcess(env={"XLA_PYTHON_CLIENT_PREALLOCATE": "false",
+                                              stopping.NODE_ENV: "1"})
   return resources
 
 
-def launch(program: lp.Program, run_dir: str) -> worker_manager.WorkerManager:
+def launch(program: lp.Program, run_dir: str) -> dict:
   """Starts the program with local processes, each node's output in
-  `<run_dir>/nodes/<group>/<index>`; returns Launchpad's worker manager (call `.wait()`)."""
+  `<run_dir>/nodes/<group>/<index>`; returns {'actor/0': subprocess.Popen, ...}.
+
+  Launchpad's own signal handling stays out of this process: its SIGINT/SIGTERM handlers print
+  (and die on a closed stdout), and its stop ends in a SIGKILL of the whole runtime, launcher
+  included, after 10 s. The launcher (`bangbang_acme.launcher`) stops the nodes itself. The
+  nodes start with SIGINT blocked (see `bangbang_acme.stopping`)."""
+  import atexit
+  import signal
   from absl import flags
   if not flags.FLAGS.is_parsed():
     flags.FLAGS.mark_as_parsed()  # Launchpad reads its absl flags' defaults
   # Read by Launchpad at import time; set here for the launch that follows.
   launch_local_output_to_files._LOGGING_DIR = os.path.join(os.path.abspath(run_dir),
                                                            NODE_LOG_DIR)
-  return lp.launch(program, launch_type=lp.LaunchType.LOCAL_MULTI_PROCESSING,
-                   terminal="output_to_files", local_resources=local_resources())
+  if worker_manager._SIGNAL_HANDLERS is None:  # pinned Launchpad 0.5.2: registered, never run
+    worker_manager._SIGNAL_HANDLERS = {sig: set() for sig in (
+        signal.SIGTERM, signal.SIGQUIT, signal.SIGINT, signal.SIGALRM, signal.SIGUSR1)}
+  # Launchpad prints where each log goes; the launcher says it in one line.
+  with stopping.blocked_sigint(), contextlib.redirect_stdout(io.StringIO()):
+    manager = lp.launch(program, launch_type=lp.LaunchType.LOCAL_MULTI_PROCESSING,
+                        terminal="output_to_files", local_resources=local_resources())
+  atexit.unregister(manager.wait)  # the launcher waits for (and reaps) the nodes itself
+  return {name: process for name, processes in manager._active_workers.items()
+          for process in processes}

@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import json
+import os
 from typing import Optional, Sequence
 
 try:
@@ -110,21 +111,61 @@ def _parse_override(text: str) -> dict:
   return nested
 
 
+def config_from_dict(values: dict) -> ExperimentConfig:
+  """The config saved as `<run_dir>/config.json` (or any dict of its keys), checked like TOML."""
+  return _apply(ExperimentConfig(), values)
+
+
+def _read_file(path: str) -> dict:
+  if os.path.isdir(path):
+    raise ValueError(f"config {path!r} is a directory; pass a TOML file such as "
+                     "configs/cartpole_swingup.toml (or a run's config.json)")
+  try:
+    with open(path, "rb") as f:
+      if path.endswith(".json"):
+        return json.load(f)
+      return tomllib.load(f)
+  except FileNotFoundError:
+    raise ValueError(f"config file {path!r} does not exist; the task configs are in configs/")
+  except tomllib.TOMLDecodeError as e:
+    raise ValueError(f"config file {path!r} is not valid TOML: {e}") from None
+  except json.JSONDecodeError as e:
+    raise ValueError(f"config file {path!r} is not valid JSON: {e}") from None
+  except OSError as e:
+    raise ValueError(f"cannot read config file {path!r}: {e.strerror}") from None
+
+
 def load_config(path: Optional[str] = None, overrides: Sequence[str] = (),
-                **fields) -> ExperimentConfig:
-  """Defaults, then the TOML file at `path`, then `key=value` overrides, then keyword fields."""
-  config = ExperimentConfig()
+                base: Optional[ExperimentConfig] = None, **fields) -> ExperimentConfig:
+  """`base` (default: the defaults), then the TOML file at `path` (a `.json` file is read as a
+  run's saved config), then `key=value` overrides, then keyword fields."""
+  config = base or ExperimentConfig()
   if path:
-    try:
-      with open(path, "rb") as f:
-        config = _apply(config, tomllib.load(f))
-    except FileNotFoundError:
-      raise ValueError(f"config file {path!r} does not exist; the task configs are in configs/")
-    except tomllib.TOMLDecodeError as e:
-      raise ValueError(f"config file {path!r} is not valid TOML: {e}") from None
+    config = _apply(config, _read_file(path))
   for text in overrides:
     config = _apply(config, _parse_override(text))
   return _apply(config, fields)
+
+
+def _flat(values: dict, prefix: str = "") -> dict:
+  flat = {}
+  for key, value in values.items():
+    if isinstance(value, dict):
+      flat.update(_flat(value, prefix + key + "."))
+    else:
+      flat[prefix + key] = list(value) if isinstance(value, tuple) else value
+  return flat
+
+
+# Keys a resumed run may change: how long it runs and how often it is evaluated.
+BUDGET_KEYS = ("num_env_steps", "eval_every", "eval_episodes")
+
+
+def differences(a: ExperimentConfig, b: ExperimentConfig, ignore: Sequence[str] = ()) -> list:
+  """['key: A -> B', ...] for each dotted key whose value differs, except those in `ignore`."""
+  fa, fb = _flat(a.to_dict()), _flat(b.to_dict())
+  return [f"{key}: {fa.get(key)!r} -> {fb.get(key)!r}" for key in sorted(set(fa) | set(fb))
+          if key not in ignore and fa.get(key) != fb.get(key)]
 
 
 def save_config(config: ExperimentConfig, path: str):

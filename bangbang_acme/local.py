@@ -14,9 +14,9 @@ import time
 import numpy as np
 
 from bangbang_acme import builder, checkpoint
-from bangbang_acme.experiment import ExperimentConfig, save_config
+from bangbang_acme.experiment import BUDGET_KEYS, ExperimentConfig, save_config
 from bangbang_acme.progress import Progress
-from bangbang_acme.run_dir import RunLogger
+from bangbang_acme.run_dir import RunDirError, RunLogger
 
 
 class _Stop:
@@ -40,33 +40,33 @@ class _Stop:
           "(checkpoint and logs are being written)", file=sys.stderr, flush=True)
 
 
-# Keys a resumed run may change: how long it runs and how often it is evaluated.
-_RUN_LENGTH_KEYS = ("num_env_steps", "eval_every", "eval_episodes")
-
-
 def _resumable(config_dict: dict) -> dict:
   plain = json.loads(json.dumps(config_dict))  # tuples -> lists, as in config.json
-  return {k: v for k, v in plain.items() if k not in _RUN_LENGTH_KEYS}
+  return {k: v for k, v in plain.items() if k not in BUDGET_KEYS}
 
 
 def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool):
   """Checks that `run_dir` may hold this run (a new run needs an unused directory; a resumed one
   the same config, up to run length), saves the config, and returns the newest good learner
-  checkpoint as (path, payload), or (None, None)."""
-  os.makedirs(run_dir, exist_ok=True)
-  if resume and not os.path.exists(os.path.join(run_dir, "config.json")):
+  checkpoint (a `checkpoint.Checkpoint`), or None. Creates nothing when it raises."""
+  has_run = os.path.exists(os.path.join(run_dir, "config.json"))
+  if resume and not has_run:
     raise FileExistsError(f"{run_dir} holds no run to resume (no config.json)")
-  saved_path, saved = (checkpoint.latest(os.path.join(run_dir, "checkpoints")) if resume
-                       else (None, None))
-  if not resume and os.path.exists(os.path.join(run_dir, "config.json")):
+  if not resume and has_run:
     raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or "
                           "choose another --run_dir")
-  if saved is not None and _resumable(saved["config"]) != _resumable(config.to_dict()):
+  saved = checkpoint.latest(os.path.join(run_dir, "checkpoints")) if resume else None
+  if saved is not None and _resumable(saved.meta["config"]) != _resumable(config.to_dict()):
     raise checkpoint.CheckpointError(
-        f"checkpoint {saved_path} was written with a different config; resume with the config "
+        f"checkpoint {saved.path} was written with a different config; resume with the config "
         f"in {run_dir}/config.json")
-  save_config(config, os.path.join(run_dir, "config.json"))
-  return saved_path, saved
+  try:
+    os.makedirs(run_dir, exist_ok=True)
+    save_config(config, os.path.join(run_dir, "config.json"))
+  except OSError as e:
+    raise RunDirError(f"cannot write to the run directory {run_dir}: {e.strerror or e}. "
+                      "Choose a writable --run_dir with free space.") from None
+  return saved
 
 
 def evaluate(environment, actor, episodes: int):
@@ -112,7 +112,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   from bangbang_acme import replay
 
   ckpt_dir = os.path.join(run_dir, "checkpoints")
-  saved_path, saved = prepare_run_dir(config, run_dir, resume)
+  saved = prepare_run_dir(config, run_dir, resume)
 
   environment = builder.make_env(config)
   eval_environment = builder.make_env(config, builder.EVALUATION_SEED_OFFSET)
@@ -130,12 +130,15 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   evaluator = builder.make_evaluator_actor(config, networks, learner)
   counts = {"env_steps": 0, "episodes": 0, "learner_steps": 0}
   if saved is not None:
-    learner.restore(saved["learner"])
-    if "actor" in saved:  # checkpoints before the actor state was saved lack it
-      actor.restore(saved["actor"])
-    counts.update(saved["counts"])
+    if "counts" not in saved.meta:
+      raise checkpoint.CheckpointError(
+          f"{saved.path} was written by the distributed program (bangbang-launch), which keeps "
+          "its counts in counter.json: resume this run with bangbang-launch --resume")
+    learner.restore(saved.tree("learner", like=learner.state))
+    actor.restore(saved.meta["actor"])
+    counts.update(saved.meta["counts"])
     actor.update(wait=True)
-    print(f"resumed from {saved_path} at {counts['env_steps']} env steps, replay table of "
+    print(f"resumed from {saved.path} at {counts['env_steps']} env steps, replay table of "
           f"{client.server_info()[replay.TABLE].current_size} items", file=sys.stderr)
 
   period = config.replay.period(config.mpo.sequence_length)
@@ -146,8 +149,8 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   progress = None if quiet else Progress(config.num_env_steps, counts["env_steps"])
 
   def save_checkpoint():
-    checkpoint.save(ckpt_dir, counts["env_steps"], {
-        "learner": learner.save(), "actor": actor.save(), "counts": dict(counts),
+    checkpoint.save(ckpt_dir, counts["env_steps"], {"learner": learner.save()}, {
+        "learner_steps": counts["learner_steps"], "actor": actor.save(), "counts": dict(counts),
         "config": config.to_dict()})
     if config.replay.checkpoint:
       client.checkpoint()

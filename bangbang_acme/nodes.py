@@ -20,7 +20,7 @@ import jax
 import numpy as np
 from dm_control.rl.control import PhysicsError
 
-from bangbang_acme import builder, checkpoint
+from bangbang_acme import builder, checkpoint, stopping
 from bangbang_acme.environments import NonFiniteError
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.local import evaluate
@@ -32,7 +32,12 @@ EPISODE_ERRORS = (PhysicsError, NonFiniteError)
 
 
 def log(label: str, message: str):
-  print(f"[{time.strftime('%H:%M:%S')} {label}] {message}", file=sys.stderr, flush=True)
+  """A line in the node's log. A log that cannot be written (a full disk) never raises: the
+  node's own outcome (exit code, checkpoints) must not depend on it."""
+  try:
+    print(f"[{time.strftime('%H:%M:%S')} {label}] {message}", file=sys.stderr, flush=True)
+  except (OSError, ValueError):
+    pass
 
 
 def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
@@ -40,6 +45,7 @@ def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
   launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the
   node's normal stop (final checkpoint); if that has not ended it in 20 s, it exits hard."""
   parent = os.getppid()
+  stopping.mark_running()
   log(label, f"pid {os.getpid()}, launcher pid {parent}")
 
   def poll():
@@ -54,35 +60,49 @@ def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
 
 
 def run_until_stopped(label: str, work, stop: threading.Event, final=None, watchdog=None,
-                      when_done=None):
+                      when_done=None, exit_process: bool = False):
   """Runs `work()` in a thread until it returns or `stop` is set, calling `watchdog()` every
   second meanwhile; then `when_done()` if the work finished by itself, and `final()`
   (checkpoints, log flushes), both in the calling thread (Launchpad's context, which `lp.stop`
-  needs, lives there). A failure in `work` is printed and re-raised here, so the node exits
-  non-zero and Launchpad stops the program."""
+  needs, lives there). A failure in `work` (before the stop) or in `final` is printed and
+  re-raised here, so Launchpad sees it. With `exit_process` (node processes) the process ends
+  right here instead, with exit code 0 or 1 (`stopping.end_process`)."""
   failure = []
 
   def target():
     try:
       work()
     except BaseException as e:  # reported by the main thread
+      if stop.is_set():  # a peer that stopped first, say: not this node's failure
+        log(label, f"after the stop: {type(e).__name__}: {e}")
+        return
       failure.append(e)
-      log(label, "failed:\n" + traceback.format_exc())
+      log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
 
   thread = threading.Thread(target=target, name=f"{label}-work", daemon=True)
   thread.start()
-  while thread.is_alive() and not stop.wait(1.0):
-    if watchdog is not None:
-      watchdog()
-  finished = not stop.is_set() and not failure
-  stop.set()  # a work loop that ended on its own ends the node's other threads too
-  if finished and when_done is not None:
-    when_done()
-  if final is not None:
-    final()
+  try:
+    while thread.is_alive() and not stop.wait(1.0):
+      if watchdog is not None:
+        watchdog()
+    finished = not stop.is_set() and not failure
+    stop.set()  # a work loop that ended on its own ends the node's other threads too
+    if finished and when_done is not None:
+      when_done()
+    if final is not None:
+      final()
+  except BaseException as e:
+    log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
+    if exit_process:
+      stopping.end_process(1)
+    raise
   if failure:
+    if exit_process:
+      stopping.end_process(1)
     raise RuntimeError(f"{label} failed: {failure[0]!r} (traceback above)")
   log(label, "stopped")
+  if exit_process:
+    stopping.end_process(0)
 
 
 class CounterNode:
@@ -90,7 +110,7 @@ class CounterNode:
   restored from it on resume."""
 
   def __init__(self, run_dir: str, stop: threading.Event, resume: bool = False,
-               save_seconds: float = 5.0):
+               save_seconds: float = 5.0, exit_process: bool = False):
     from acme.utils import counting
     self._path = os.path.join(run_dir, COUNTER_FILE)
     self._counter = counting.Counter(time_delta=0.0)
@@ -104,6 +124,7 @@ class CounterNode:
             "count from zero") from None
     self._stop = stop
     self._save_seconds = save_seconds
+    self._exit_process = exit_process
     self._last_save = time.time()
     self._lock = threading.Lock()
 
@@ -115,6 +136,12 @@ class CounterNode:
     with self._lock:
       return self._counter.get_counts()
 
+  def set_counts(self, **counts) -> dict:
+    """Sets counts to the given values (a resumed learner's own step, say)."""
+    with self._lock:
+      current = self._counter.get_counts()
+      return self._counter.increment(**{k: v - current.get(k, 0) for k, v in counts.items()})
+
   def save(self):
     with self._lock:
       state = self._counter.save()
@@ -124,7 +151,7 @@ class CounterNode:
   def run(self):
     watch_parent("counter", self._stop)
     run_until_stopped("counter", self._stop.wait, self._stop, final=self.save,
-                      watchdog=self._save_if_due)
+                      watchdog=self._save_if_due, exit_process=self._exit_process)
 
   def _save_if_due(self):
     if time.time() - self._last_save >= self._save_seconds:
@@ -137,13 +164,14 @@ class LearnerNode:
 
   def __init__(self, config: ExperimentConfig, run_dir: str, replay_address: str, counter,
                stop: threading.Event, resume: bool = False, checkpoint_minutes: float = 10.0,
-               starved_seconds: float = 60.0):
+               starved_seconds: float = 60.0, exit_process: bool = False):
     self._config = config
     self._run_dir = run_dir
     self._ckpt_dir = os.path.join(run_dir, "checkpoints")
     self._stop = stop
     self._checkpoint_seconds = 60 * checkpoint_minutes
     self._starved_seconds = starved_seconds
+    self._exit_process = exit_process
     environment = builder.make_env(config)
     networks = builder.make_networks(config, environment)
     self._logger = RunLogger(run_dir, "learner", "learner_steps")
@@ -151,10 +179,15 @@ class LearnerNode:
         config, networks, builder.make_iterator(config, replay_address),
         logger=self._logger, counter=counter)
     if resume:
-      path, saved = checkpoint.latest(self._ckpt_dir)
+      saved = checkpoint.latest(self._ckpt_dir)
       if saved is not None:
-        self._learner.restore(saved["learner"])
-        log("learner", f"restored {path} at learner step {int(saved['learner'].steps)}")
+        self._learner.restore(saved.tree("learner", like=self._learner.state))
+        log("learner", f"restored {saved.path} at learner step {int(self._learner.state.steps)}")
+      else:
+        log("learner", "no learner checkpoint: the learner starts from step 0")
+    # The counter's learner_steps follow this learner's own step (which a resume may put behind
+    # the counter's saved count: the counter saves every few seconds, the learner less often).
+    counter.set_counts(learner_steps=int(self._learner.state.steps))
     self._last_step = time.time()
     self._last_warning = 0.0
 
@@ -168,8 +201,8 @@ class LearnerNode:
 
   def save(self) -> str:
     state = self._learner.save()
-    return checkpoint.save(self._ckpt_dir, int(state.steps), {
-        "learner": state, "config": self._config.to_dict()})
+    return checkpoint.save(self._ckpt_dir, int(state.steps), {"learner": state}, {
+        "learner_steps": int(state.steps), "config": self._config.to_dict()})
 
   def run(self):
     watch_parent("learner", self._stop)
@@ -187,7 +220,8 @@ class LearnerNode:
       log("learner", f"final checkpoint {path}")
       self._logger.close()
 
-    run_until_stopped("learner", work, self._stop, final=final, watchdog=self.check_starved)
+    run_until_stopped("learner", work, self._stop, final=final, watchdog=self.check_starved,
+                      exit_process=self._exit_process)
 
   def check_starved(self):
     """Reports, once per `starved_seconds`, that no batch has come for that long."""
@@ -228,9 +262,11 @@ class ActorNode:
   limit (checked before each episode: at most one episode of overshoot per actor)."""
 
   def __init__(self, config: ExperimentConfig, run_dir: str, actor_id: int, replay_address: str,
-               variable_source, counter, stop: threading.Event, environment=None):
+               variable_source, counter, stop: threading.Event, environment=None,
+               exit_process: bool = False):
     import reverb
     self._config = config
+    self._exit_process = exit_process
     self._id = actor_id
     self._label = f"actor_{actor_id}"
     self._stop = stop
@@ -295,7 +331,8 @@ class ActorNode:
     def final():
       self._logger.close()
 
-    run_until_stopped(self._label, work, self._stop, final=final)
+    run_until_stopped(self._label, work, self._stop, final=final,
+                      exit_process=self._exit_process)
 
 
 class EvaluatorNode:
@@ -304,8 +341,10 @@ class EvaluatorNode:
   after which it asks the program to stop (`stop_program`)."""
 
   def __init__(self, config: ExperimentConfig, run_dir: str, variable_source, counter,
-               stop: threading.Event, stop_program=None, poll_seconds: float = 1.0):
+               stop: threading.Event, stop_program=None, poll_seconds: float = 1.0,
+               exit_process: bool = False):
     self._config = config
+    self._exit_process = exit_process
     self._counter = counter
     self._stop = stop
     self._stop_program = stop_program
@@ -355,4 +394,4 @@ class EvaluatorNode:
         next_eval = self.poll(next_eval)
 
     run_until_stopped("evaluator", work, self._stop, final=self._logger.close,
-                      when_done=self._stop_program)
+                      when_done=self._stop_program, exit_process=self._exit_process)

@@ -40,14 +40,18 @@ class Progress:
     shown = "-" if eval_return != eval_return else f"{eval_return:.1f}"  # NaN: none yet
     status = f"learner steps {learner_steps} ({sgd_rate:.1f}/s) | eval return {shown}"
     if self._bar is not None:
+      # Past the limit (actors finish their episodes) the bar stays full: a tqdm bar whose
+      # count exceeds its total drops the total ("21000step").
+      shown_steps = min(env_steps, self._total)
       self._bar.set_postfix_str(status, refresh=False)
-      self._bar.update(env_steps - self._steps)
-    else:
-      rate = (env_steps - self._initial) / elapsed
-      eta = (self._total - env_steps) / max(rate, 1e-9)
-      eta = f"{eta / 60:5.1f} min" if rate > 0 else "-"
-      print(f"env steps {env_steps:>9}/{self._total} | {status} | {rate:6.0f} steps/s | "
-            f"ETA {eta}", file=self._stream, flush=True)
+      self._bar.update(shown_steps - self._steps)
+      self._steps = shown_steps
+      return
+    rate = (env_steps - self._initial) / elapsed
+    eta = max(0, self._total - env_steps) / max(rate, 1e-9)
+    eta = f"{eta / 60:5.1f} min" if rate > 0 else "-"
+    print(f"env steps {env_steps:>9}/{self._total} | {status} | {rate:6.0f} steps/s | "
+          f"ETA {eta}", file=self._stream, flush=True)
     self._steps = env_steps
 
   def close(self):

@@ -6,6 +6,10 @@ import os
 import tempfile
 
 
+class RunDirError(RuntimeError):
+  """The run directory cannot be written (read-only, full, not a directory)."""
+
+
 def atomic_write(path: str, data, mode: str = "w"):
   """Writes to a temporary file beside `path`, fsyncs, then renames over it: a reader (or a
   crash) sees the old file or the new one, never half of one."""

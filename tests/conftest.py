@@ -1,4 +1,5 @@
-"""Test options: `--runslow` also runs tests marked `slow` (left out of the default suite)."""
+"""Test options: `--runslow` also runs tests marked `slow` (left out of the default suite); the
+`tmpfs` fixture (small or read-only filesystems)."""
 import pytest
 
 from bangbang_acme import _quiet  # noqa: F401  (quiet logs and headless MuJoCo in every test)
@@ -15,3 +16,27 @@ def pytest_collection_modifyitems(config, items):
   if deselected:
     config.hook.pytest_deselected(items=deselected)
     items[:] = [item for item in items if "slow" not in item.keywords]
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+  """`tmpfs("96m")` or `tmpfs("1m", read_only=True)`: a fresh filesystem of that size under
+  tmp_path, unmounted afterwards. Mounting needs root (CI runs as root; root also ignores file
+  modes, so a chmod could not stand in for a read-only or full filesystem)."""
+  import os
+  import subprocess
+  mounted = []
+
+  def mount(size: str, read_only: bool = False):
+    if os.geteuid() != 0:
+      pytest.skip("mounting a small filesystem needs root")
+    path = tmp_path / f"fs{len(mounted)}"
+    path.mkdir()
+    options = f"size={size}" + (",ro" if read_only else "")
+    subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(path)], check=True)
+    mounted.append(path)
+    return path
+
+  yield mount
+  for path in mounted:
+    subprocess.run(["umount", "-l", str(path)], check=False)

@@ -29,8 +29,8 @@ def start():
   (launcher and nodes) is killed with that group afterwards."""
   started = []
 
-  def launch(run_dir, *args):
-    process = subprocess.Popen(LAUNCH + ["--run_dir", run_dir, *args], stdout=subprocess.PIPE,
+  def launch(run_dir, *args, base=LAUNCH):
+    process = subprocess.Popen(base + ["--run_dir", run_dir, *args], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True)
     started.append(process)
     return process
@@ -79,6 +79,29 @@ def all_nodes_up(run_dir):
   return len(node_pids(run_dir)) == 6
 
 
+def exit_codes(run_dir):
+  """Every node's exit code, as the launcher recorded it."""
+  with open(os.path.join(run_dir, "nodes", "exit_codes.json")) as f:
+    return json.load(f)
+
+
+def session_processes(session):
+  """Processes still alive in the launcher's session (its nodes, whatever they became)."""
+  left = []
+  for process in psutil.process_iter(["status"]):
+    try:
+      if os.getsid(process.pid) == session and process.info["status"] != psutil.STATUS_ZOMBIE:
+        left.append(process.pid)
+    except (ProcessLookupError, PermissionError):
+      pass
+  return left
+
+
+def learner_stepped(run_dir):
+  learner_csv = os.path.join(run_dir, "logs", "learner.csv")
+  return all_nodes_up(run_dir) and os.path.exists(learner_csv) and len(rows(learner_csv)) > 2
+
+
 def test_step_limited_run_with_two_actors(tmp_path, start):
   run_dir = str(tmp_path / "run")
   process = start(run_dir, "--num_env_steps", "3000")
@@ -99,7 +122,12 @@ def test_step_limited_run_with_two_actors(tmp_path, start):
   evaluations = rows(os.path.join(run_dir, "logs", "evaluator.csv"))
   assert evaluations and int(evaluations[-1]["env_steps"]) >= 3000
   assert f"done: {final['env_steps']} env steps" in stdout
-  assert glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl"))
+  # Every node exits 0 after the clean stop (no abort or crash in interpreter teardown), and the
+  # launcher says which final checkpoints it found.
+  assert exit_codes(run_dir) == dict.fromkeys(pids, 0), stderr[-3000:]
+  assert "final checkpoints written: learner step" in stderr and "NOT written" not in stderr
+  assert "Waiting for workers" not in stdout + stderr and "Logs are being" not in stdout
+  assert glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz"))
   assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))
 
 
@@ -117,29 +145,37 @@ def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):
   wait_for(lambda: not alive(pids.values()), 15, "the node processes to end")
   assert time.time() - stopped_at < 15
   assert process.returncode == 0, stderr[-3000:]
-  learner_ckpt = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")))[-1]
-  saved = checkpoint.load(learner_ckpt)["learner"]
-  assert int(saved.steps) > 0
+  assert exit_codes(run_dir) == dict.fromkeys(pids, 0), stderr[-3000:]
+  learner_ckpt = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")))[-1]
+  saved_steps = checkpoint.load(learner_ckpt).meta["learner_steps"]
+  assert saved_steps > 0
   assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))
   saved_counts = counts(run_dir)
 
   # Resume: the learner starts from the saved step; counter and replay come back. Then SIGKILL
   # one actor: the program stops (exit 1, a message naming the logs), no process left.
-  process = start(run_dir, "--resume", "--num_env_steps", "1000000")
+  # --resume with --run_dir alone: the run's saved config; a changed experiment is refused.
+  changed = subprocess.run(LAUNCH + ["--run_dir", run_dir, "--resume", "--set", "mpo.batch_size=8"],
+                           capture_output=True, text=True, timeout=120)
+  assert changed.returncode == 2 and "mpo.batch_size: 16 -> 8" in changed.stderr
+  process = start(run_dir, "--resume", "--num_env_steps", "1000000", base=LAUNCH[:2])
   wait_for(lambda: all_nodes_up(run_dir) and "restored" in open(
       os.path.join(run_dir, "nodes", "learner", "0")).read(), 300, "the resumed learner")
   learner_log = open(os.path.join(run_dir, "nodes", "learner", "0")).read()
-  assert f"at learner step {int(saved.steps)}" in learner_log
+  assert f"at learner step {saved_steps}" in learner_log
   # Counts go on from the saved ones (the counter saves every 5 s).
   wait_for(lambda: counts(run_dir).get("learner_steps", 0) > saved_counts["learner_steps"],
            120, "the resumed learner to step")
   pids = node_pids(run_dir)
   os.kill(pids["actor/0"], signal.SIGKILL)
   _, stderr = process.communicate(timeout=60)
-  assert process.returncode == 1 and "a node failed" in stderr and "--resume" in stderr
+  assert process.returncode == 1 and "a node failed: actor/0 exited with code -9" in stderr
+  assert "--resume" in stderr and "final checkpoints written: learner step" in stderr
   wait_for(lambda: not alive(pids.values()), 15, "the node processes to end")
-  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")))[-1]
-  assert int(checkpoint.load(newest)["learner"].steps) >= int(saved.steps)
+  codes = exit_codes(run_dir)
+  assert codes.pop("actor/0") == -9 and set(codes.values()) == {0}, stderr[-3000:]
+  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")))[-1]
+  assert checkpoint.load(newest).meta["learner_steps"] >= saved_steps
 
 
 def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path, start):
@@ -150,3 +186,122 @@ def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path, start):
   process.kill()
   process.communicate(timeout=30)
   wait_for(lambda: not alive(pids.values()), 30, "orphaned nodes to stop")
+
+
+def test_sigterm_with_closed_pipes_then_a_corrupt_replay_checkpoint(tmp_path, start):
+  """A supervisor's SIGTERM after the launcher's stdout and stderr have gone (a dead `tee`):
+  exit 0 within 10 s, final checkpoints, every node exit 0. Then a corrupt replay checkpoint:
+  the replay node fails with the builder's advice, and the launcher says so."""
+  run_dir = str(tmp_path / "run")
+  process = start(run_dir, "--num_env_steps", "1000000")
+  wait_for(lambda: learner_stepped(run_dir), 300, "the learner's first steps")
+  pids = node_pids(run_dir)
+  process.stdout.close()
+  process.stderr.close()
+  process.send_signal(signal.SIGTERM)
+  stopped_at = time.time()
+  assert process.wait(timeout=30) == 0
+  assert time.time() - stopped_at < 10
+  assert not session_processes(process.pid)
+  assert exit_codes(run_dir) == dict.fromkeys(pids, 0)
+  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")))[-1]
+  assert os.path.getmtime(newest) >= stopped_at and checkpoint.load(newest).meta["learner_steps"]
+
+  tables, = glob.glob(os.path.join(run_dir, "replay", "*", "tables.tfrecord"))
+  with open(tables, "r+b") as f:
+    f.seek(20)
+    f.write(b"garbagegarbage")
+  process = start(run_dir, "--resume")
+  _, stderr = process.communicate(timeout=300)
+  assert process.returncode == 1
+  assert "a node failed: replay/0 exited with code 1" in stderr
+  assert "the replay checkpoint in" in stderr and "Move that folder away" in stderr
+  assert "--resume --run_dir" in stderr
+  assert not session_processes(process.pid)
+  codes = exit_codes(run_dir)
+  assert codes.pop("replay/0") == 1
+  assert set(codes.values()) <= {0, -signal.SIGTERM}  # stopped running or while starting
+
+
+def fill(directory):
+  """Writes zeros into `directory/filler` until the filesystem is full."""
+  with open(os.path.join(directory, "filler"), "wb") as f:
+    try:
+      while True:
+        f.write(b"\0" * (1 << 20))
+        f.flush()
+    except OSError:
+      pass
+
+
+def test_full_disk_is_reported_and_resume_says_what_it_starts_from(tmpfs, start):
+  small_disk = tmpfs("96m")
+  run_dir = str(small_disk / "run")
+  process = start(run_dir, "--num_env_steps", "1000000")
+  wait_for(lambda: learner_stepped(run_dir) and os.path.exists(os.path.join(
+      run_dir, "counter.json")) and counts(run_dir).get("learner_steps", 0) > 0, 300,
+           "the learner's first steps, counted")
+  fill(small_disk)
+  process.send_signal(signal.SIGINT)
+  _, stderr = process.communicate(timeout=120)
+  assert process.returncode == 1, stderr[-3000:]
+  assert not session_processes(process.pid)
+  assert "final checkpoints NOT written: learner" in stderr, stderr[-3000:]
+  assert "final checkpoints written: learner" not in stderr
+  assert not glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz"))
+  print(stderr[-2000:])  # shown with -s: the launcher's report, for the README's table
+
+  # Free the space: --resume says that the learner starts from 0, and the counter's
+  # learner_steps follow the learner, not the count saved before.
+  os.unlink(small_disk / "filler")
+  saved_learner_steps = counts(run_dir).get("learner_steps", 0)
+  assert saved_learner_steps > 0
+  process = start(run_dir, "--resume", base=LAUNCH[:2])
+  wait_for(lambda: learner_stepped(run_dir) and "no learner checkpoint" in open(
+      os.path.join(run_dir, "nodes", "learner", "0")).read(), 300, "the resumed learner")
+  process.send_signal(signal.SIGINT)
+  _, stderr = process.communicate(timeout=60)
+  assert process.returncode == 0, stderr[-3000:]
+  assert "no learner checkpoint: the learner starts from step 0" in stderr
+  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")))[-1]
+  learner_steps = checkpoint.load(newest).meta["learner_steps"]
+  assert abs(counts(run_dir)["learner_steps"] - learner_steps) <= 1
+
+
+def stop_during_start_up(tmp_path, delay):
+  """Ctrl-C `delay` s after the launcher starts: it ends within 15 s, leaves no process, and
+  everything in the run directory is whole."""
+  run_dir = str(tmp_path / f"run-{delay}")
+  process = subprocess.Popen(LAUNCH + ["--run_dir", run_dir], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+  try:
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    stopped_at = time.time()
+    _, stderr = process.communicate(timeout=60)
+    assert time.time() - stopped_at < 15, stderr[-2000:]
+    assert process.returncode == 0, stderr[-3000:]
+    wait_for(lambda: not session_processes(process.pid), 5, "no process left")
+    assert not glob.glob(os.path.join(run_dir, "**", ".tmp*"), recursive=True)
+    json.load(open(os.path.join(run_dir, "config.json")))
+    for path in glob.glob(os.path.join(run_dir, "checkpoints", "*")):
+      checkpoint.load(path)
+    if os.path.exists(os.path.join(run_dir, "counter.json")):
+      counts(run_dir)
+    for folder in glob.glob(os.path.join(run_dir, "replay", "*")):
+      assert os.path.exists(os.path.join(folder, "DONE"))
+    return stderr
+  finally:
+    if process.poll() is None:
+      os.killpg(process.pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("delay", [1.0, 7.0])
+def test_ctrl_c_during_start_up_is_never_lost(tmp_path, delay):
+  stop_during_start_up(tmp_path, delay)
+
+
+@pytest.mark.slow
+def test_ctrl_c_start_up_sweep(tmp_path):
+  for delay in (0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 14.0, 20.0):
+    stop_during_start_up(tmp_path, delay)

@@ -45,26 +45,29 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   for source, tag in (("learner", "learner/loss/critic"), ("actor", "actor/episode_return"),
                       ("evaluator", "evaluator/return_mean")):
     assert tag in tensorboard_tags(os.path.join(run_dir, "logs", "tensorboard", source))
-  first, = glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl"))
+  first, = glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz"))
   saved = checkpoint.load(first)
-  assert saved["counts"]["env_steps"] == 2000
+  assert saved.meta["counts"]["env_steps"] == 2000
   assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))  # Reverb's checkpoint
 
   # A new run into the same directory is refused; --resume continues the step count.
   refused = run("--run_dir", run_dir, "--num_env_steps", "2000", check=False)
   assert refused.returncode == 2 and "--resume" in refused.stderr
   out = run("--run_dir", run_dir, "--resume", "--set", "seed=5", check=False)
-  assert out.returncode == 2 and "different config" in out.stderr  # the config must match
-  out = run("--run_dir", run_dir, "--resume", "--num_env_steps", "3000")
+  assert out.returncode == 2 and "made with another config" in out.stderr  # it must match
+  assert "seed: 0 -> 5" in out.stderr and "Traceback" not in out.stderr
+  # --resume without --config: the run's saved config (here with a budget change only).
+  out = subprocess.run([sys.executable, "launch/run_local.py", "--run_dir", run_dir, "--resume",
+                        "--num_env_steps", "3000"], capture_output=True, text=True, timeout=300)
   assert "resumed from" in out.stderr and "done: 3000 env steps" in out.stdout
   # The replay table came back: 2000 steps of sequences with period 3 (plus the padded ends).
   restored = int(re.search(r"replay table of (\d+) items", out.stderr).group(1))
   assert 2000 // 3 <= restored <= 2000 // 3 + 2
-  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")))[-1]
+  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")))[-1]
   resumed = checkpoint.load(newest)
-  assert resumed["counts"]["env_steps"] == 3000
-  assert resumed["counts"]["learner_steps"] > saved["counts"]["learner_steps"]
-  assert int(resumed["learner"].steps) == resumed["counts"]["learner_steps"]
+  assert resumed.meta["counts"]["env_steps"] == 3000
+  assert resumed.meta["counts"]["learner_steps"] > saved.meta["counts"]["learner_steps"]
+  assert int(resumed.flat("learner")[".steps"]) == resumed.meta["counts"]["learner_steps"]
   first = newest
 
   # Corrupt the newest checkpoint: the error names it and the file is kept as it was.
@@ -74,12 +77,12 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
     checkpoint.load(first)
   # Resuming skips it (saying so) for the newest good one, which stays as it was.
-  good = os.path.join(run_dir, "checkpoints", "ckpt-000000002000.pkl")
+  good = os.path.join(run_dir, "checkpoints", "ckpt-000000002000.npz")
   before = open(good, "rb").read()
   out = run("--run_dir", run_dir, "--resume", "--num_env_steps", "3000")
-  assert "corrupt" in out.stderr and "ckpt-000000002000.pkl at 2000 env steps" in out.stderr
+  assert "corrupt" in out.stderr and "ckpt-000000002000.npz at 2000 env steps" in out.stderr
   assert open(good, "rb").read() == before
-  assert checkpoint.load(first)["counts"]["env_steps"] == 3000  # rewritten whole by that run
+  assert checkpoint.load(first).meta["counts"]["env_steps"] == 3000  # rewritten whole by that run
   # A corrupt replay checkpoint is an error that says what to do.
   tables, = glob.glob(os.path.join(run_dir, "replay", "*", "tables.tfrecord"))
   with open(tables, "r+b") as f:
@@ -89,7 +92,7 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   assert out.returncode == 2 and "replay checkpoint" in out.stderr
   assert "Move that folder away" in out.stderr and "Traceback" not in out.stderr
   # With every checkpoint corrupt, resuming is an error that names them.
-  for path in glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")):
+  for path in glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")):
     with open(path, "r+b") as f:
       f.seek(60)
       f.write(b"garbage")
@@ -120,8 +123,8 @@ def test_ctrl_c_stops_cleanly(tmp_path):
   assert "SIGINT: stopping" in stderr and "Traceback" not in stderr
   steps = int(re.search(r"done: (\d+) env steps", stdout).group(1))
   assert 2000 <= steps < 100000
-  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.pkl")))[-1]
-  assert checkpoint.load(newest)["counts"]["env_steps"] == steps
+  newest = sorted(glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz")))[-1]
+  assert checkpoint.load(newest).meta["counts"]["env_steps"] == steps
   assert int(rows(actor_log)[-1]["env_steps"]) <= steps
 
 

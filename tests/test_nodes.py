@@ -126,7 +126,7 @@ def test_learner_steps_saves_restores_and_reports_starvation(setup):
   assert all(isinstance(x, np.ndarray) for x in jax.tree_util.tree_leaves(policy))
   path = learner.save()
   restored = nodes.LearnerNode(config, run_dir, address, counter, stop, resume=True)
-  saved = checkpoint.load(path)["learner"]
+  saved = checkpoint.load(path).tree("learner", like=learner._learner.state)
   for a, b in zip(jax.tree_util.tree_leaves(saved),
                   jax.tree_util.tree_leaves(restored._learner.state)):
     np.testing.assert_array_equal(a, b)  # parameters, optimiser and dual states, step

@@ -1,0 +1,159 @@
+"""Stop requests that are never lost, for the launcher and for node processes.
+
+Launcher: `StopRequest.install()` replaces SIGINT/SIGTERM with a handler that only records the
+signal. It raises nothing, so a Ctrl-C that lands inside a callback (JAX's garbage-collection
+hook prints and swallows exceptions) is never lost, and it prints nothing, so a closed stdout
+cannot break it. The launcher's main loop reads the request and stops the program itself.
+`safe_stdio()` makes a closed stdout or stderr (a dead `tee`, a log collector that exited)
+harmless: the first failed write points that descriptor at /dev/null.
+
+Nodes: the launcher starts node processes with SIGINT blocked (`blocked_sigint`), and it stays
+blocked: the launcher alone reacts to Ctrl-C and stops the nodes in order, with SIGTERM. Until a
+node runs (`mark_running`), SIGTERM keeps its default action: a node still starting has nothing
+to save and ends at once (exit -15), even while blocked in C++ code (a gRPC connect). Once it
+runs, Launchpad's handler sets the node's stop event and the node writes its final checkpoint.
+"""
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import signal
+import sys
+import threading
+import time
+
+NODE_ENV = "BANGBANG_NODE"  # set in every node process's environment by the launcher
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopRequest:
+  """SIGINT/SIGTERM as a flag: `requested`, `signal_name`, `count`, `event`."""
+
+  def __init__(self):
+    self.event = threading.Event()
+    self.count = 0
+    self.signal_name = None
+    self.time = None
+    self.on_second = None  # called (in the handler) for a second signal, e.g. to kill nodes
+    self._previous = {}
+
+  @classmethod
+  def install(cls) -> "StopRequest":
+    request = cls()
+    for sig in _SIGNALS:
+      request._previous[sig] = signal.signal(sig, request._handle)
+    return request
+
+  def restore(self):
+    for sig, handler in self._previous.items():
+      signal.signal(sig, handler)
+
+  @property
+  def requested(self) -> bool:
+    return self.event.is_set()
+
+  def request(self, reason: str):
+    """A stop asked for from inside the program (a failed node, the step limit)."""
+    if not self.event.is_set():
+      self.signal_name, self.time = reason, time.time()
+      self.event.set()
+
+  def _handle(self, signum, frame):
+    del frame
+    self.count += 1
+    if self.count == 1:
+      self.request(signal.Signals(signum).name)
+    elif self.on_second is not None:
+      self.on_second()
+
+
+def _silence_on_error(stream):
+  """Wraps `stream.write`/`flush`: on EPIPE/EIO its descriptor becomes /dev/null."""
+
+  class Safe:
+    def __init__(self, inner):
+      self._inner = inner
+
+    def _guard(self, method, *args):
+      try:
+        return getattr(self._inner, method)(*args)
+      except (BrokenPipeError, ValueError):  # ValueError: the stream was closed
+        pass
+      except OSError as e:
+        if e.errno not in (errno.EPIPE, errno.EIO, errno.EBADF):
+          raise
+      with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self._inner.fileno())
+        os.close(devnull)
+      return None
+
+    def write(self, text):
+      result = self._guard("write", text)
+      return len(text) if result is None else result
+
+    def flush(self):
+      self._guard("flush")
+
+    def __getattr__(self, name):
+      return getattr(self._inner, name)
+
+  return Safe(stream)
+
+
+def safe_stdio():
+  if sys.stdout is not None and not hasattr(sys.stdout, "_guard"):
+    sys.stdout = _silence_on_error(sys.stdout)
+  if sys.stderr is not None and not hasattr(sys.stderr, "_guard"):
+    sys.stderr = _silence_on_error(sys.stderr)
+
+
+@contextlib.contextmanager
+def blocked_sigint():
+  """Blocks SIGINT in this thread: processes started meanwhile inherit the mask (and never see
+  a terminal's Ctrl-C). A SIGINT that arrives meanwhile is delivered when it ends."""
+  signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+  try:
+    yield
+  finally:
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+_launchpad_handler = None
+
+
+def in_node_process() -> bool:
+  """Whether this process is a node of a local_mp program (not a thread of test_mt)."""
+  return bool(os.environ.get(NODE_ENV))
+
+
+def starting():
+  """Called as a node's objects are built (after Launchpad's handler is installed): until
+  `mark_running`, SIGTERM ends the process at once: it has done nothing to save yet."""
+  global _launchpad_handler
+  if in_node_process() and threading.current_thread() is threading.main_thread():
+    _launchpad_handler = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def mark_running():
+  """From here on a SIGTERM stops the node through its stop event (final checkpoint)."""
+  global _launchpad_handler
+  if _launchpad_handler is not None and threading.current_thread() is threading.main_thread():
+    signal.signal(signal.SIGTERM, _launchpad_handler)
+    _launchpad_handler = None
+
+
+def in_node_process() -> bool:
+  """Whether this process is a node of a local_mp program (not a thread of test_mt)."""
+  return bool(os.environ.get(NODE_ENV))
+
+
+def end_process(code: int):
+  """Ends a node process once its final checkpoint is written, skipping interpreter teardown:
+  Reverb's and TensorFlow's C++ threads can abort or crash in it ("terminate called without an
+  active exception"), which would make a clean stop look like a failure."""
+  for stream in (sys.stdout, sys.stderr):
+    with contextlib.suppress(Exception):
+      stream.flush()
+  os._exit(code)

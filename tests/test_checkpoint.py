@@ -1,0 +1,96 @@
+"""Checkpoints are arrays plus JSON (no pickle): round trip, corruption, a mismatched template,
+and files that would run code if unpickled."""
+import io
+import os
+import pickle
+import zipfile
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bangbang_acme import checkpoint, learning, networks as networks_lib
+from bangbang_acme.config import MPOConfig
+
+
+def training_state(head="bang_bang", sizes=(8, 8)):
+  nets = networks_lib.make_networks(-np.ones(2), np.ones(2), 3, networks_lib.PolicyHead.parse(head),
+                                    policy_layer_sizes=sizes, critic_layer_sizes=sizes)
+  config = MPOConfig()
+  return learning.init_training_state(nets, config, learning.make_optimizers(config),
+                                      jax.random.PRNGKey(0))
+
+
+def test_round_trip_is_bit_equal_and_json_meta_survives(tmp_path):
+  state = training_state()
+  meta = {"counts": {"env_steps": 10}, "actor": {"rng": {"state": 2**100 + 3}}, "config": {}}
+  path = checkpoint.save(str(tmp_path), 7, {"learner": state}, meta)
+  assert path.endswith("ckpt-000000000007.npz")
+  saved = checkpoint.load(path)
+  assert saved.meta == meta
+  restored = saved.tree("learner", like=training_state())
+  assert type(restored) is learning.TrainingState
+  for a, b in zip(jax.tree_util.tree_leaves(state), jax.tree_util.tree_leaves(restored)):
+    np.testing.assert_array_equal(np.asarray(a), b)
+    assert np.asarray(a).dtype == b.dtype
+  # A plain npz: numpy opens it without pickle.
+  with np.load(path, allow_pickle=False) as npz:
+    assert "manifest.json" in npz.files and len(npz.files) > 10
+
+
+def test_keeps_the_newest_three(tmp_path):
+  for step in range(5):
+    checkpoint.save(str(tmp_path), step, {"x": {"a": jnp.ones(2) * step}}, {})
+  assert sorted(os.listdir(tmp_path)) == [f"ckpt-{s:012d}.npz" for s in (2, 3, 4)]
+  assert float(checkpoint.latest(str(tmp_path)).flat("x")["['a']"][0]) == 4.0
+
+
+@pytest.mark.parametrize("offset", [0, 50, 200, -30])
+def test_a_flipped_byte_anywhere_is_reported_as_corrupt(tmp_path, offset):
+  path = checkpoint.save(str(tmp_path), 1, {"learner": training_state()}, {"k": 1})
+  data = bytearray(open(path, "rb").read())
+  data[offset] ^= 0xFF
+  open(path, "wb").write(bytes(data))
+  with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
+    checkpoint.load(path)
+
+
+def test_a_template_of_another_head_is_refused(tmp_path):
+  path = checkpoint.save(str(tmp_path), 1, {"learner": training_state("bang_bang")}, {})
+  with pytest.raises(checkpoint.CheckpointError, match="does not match this run"):
+    checkpoint.load(path).tree("learner", like=training_state("gaussian"))
+  with pytest.raises(checkpoint.CheckpointError, match="does not match this run"):
+    checkpoint.load(path).tree("learner", like=training_state(sizes=(8, 16)))
+
+
+class _Boom:
+  def __reduce__(self):
+    return (os.system, ("touch " + _Boom.marker,))
+
+
+def test_files_that_would_run_code_are_never_unpickled(tmp_path):
+  _Boom.marker = str(tmp_path / "ran")
+  # An old-style pickle checkpoint: refused by name, not opened.
+  old = tmp_path / "ckpt-000000000001.pkl"
+  old.write_bytes(pickle.dumps(_Boom()))
+  with pytest.raises(checkpoint.CheckpointError, match="unpickling runs code"):
+    checkpoint.load(str(old))
+  # An npz whose "array" is a pickled object, with a manifest that names it.
+  buffer = io.BytesIO()
+  with zipfile.ZipFile(buffer, "w") as archive:
+    payload = io.BytesIO()
+    np.save(payload, np.array([_Boom()], dtype=object), allow_pickle=True)
+    archive.writestr("learner/00000.npy", payload.getvalue())
+    import hashlib, json
+    archive.writestr("manifest.json", json.dumps({
+        "format": checkpoint.FORMAT, "version": checkpoint.VERSION, "meta": {},
+        "trees": {"learner": [[".x", "learner/00000.npy", [1], "|O",
+                               hashlib.sha256(payload.getvalue()).hexdigest()]]}}))
+  evil = tmp_path / "ckpt-000000000002.npz"
+  evil.write_bytes(buffer.getvalue())
+  with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
+    checkpoint.load(str(evil))
+  with pytest.raises(checkpoint.CheckpointError, match="no checkpoint in"):
+    checkpoint.latest(str(tmp_path))
+  assert not os.path.exists(_Boom.marker)

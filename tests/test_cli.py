@@ -1,0 +1,92 @@
+"""The launch commands' answers to bad input and unusable run directories: a clear message,
+exit code 2, and nothing created or lost. Also: resuming takes the run's saved config."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from bangbang_acme import cli
+from bangbang_acme.experiment import load_config, save_config
+
+RUNNERS = {"local": [sys.executable, "launch/run_local.py"],
+           "distributed": [sys.executable, "launch/run_distributed.py"]}
+
+
+def run(runner, *args):
+  return subprocess.run(RUNNERS[runner] + list(args), capture_output=True, text=True,
+                        timeout=120)
+
+
+@pytest.mark.parametrize("runner", sorted(RUNNERS))
+def test_resume_of_a_missing_directory_creates_nothing(tmp_path, runner):
+  missing = tmp_path / "no-such-run"
+  out = run(runner, "--resume", "--run_dir", str(missing))
+  assert out.returncode == 2 and "does not exist" in out.stderr, out.stderr[-2000:]
+  assert "Traceback" not in out.stderr and not missing.exists()
+
+
+@pytest.mark.parametrize("runner", sorted(RUNNERS))
+def test_a_directory_as_config_is_a_clear_error(tmp_path, runner):
+  out = run(runner, "--config", "configs", "--run_dir", str(tmp_path / "r"))
+  assert out.returncode == 2 and "is a directory" in out.stderr, out.stderr[-2000:]
+  assert "Traceback" not in out.stderr and not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("runner", sorted(RUNNERS))
+def test_a_read_only_run_directory_is_a_clear_error(tmpfs, runner):
+  read_only = tmpfs("1m", read_only=True)
+  out = run(runner, "--config", "configs/smoke.toml", "--run_dir", str(read_only / "run"))
+  assert out.returncode == 2, out.stderr[-2000:]
+  assert "cannot write to the run directory" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_resume_takes_the_saved_config_and_refuses_changes(tmp_path):
+  saved = load_config("configs/smoke.toml", ["seed=3"])
+  save_config(saved, str(tmp_path / "config.json"))
+  # No --config: the saved config, with budget keys as given.
+  resumed = cli.resumed_config(str(tmp_path), fields={"num_env_steps": 9000})
+  assert resumed.seed == 3 and resumed.network == saved.network
+  assert resumed.num_env_steps == 9000
+  # The same file and flags as the original run are fine; the run's config.json too.
+  assert cli.resumed_config(str(tmp_path), "configs/smoke.toml", ["seed=3"]) == saved
+  assert cli.resumed_config(str(tmp_path), str(tmp_path / "config.json")) == saved
+  # A change of the experiment lists each difference.
+  with pytest.raises(ValueError) as error:
+    cli.resumed_config(str(tmp_path), "configs/cartpole_swingup.toml")
+  assert "mpo.batch_size: 16 -> 128" in str(error.value) and "seed: 3 -> 0" in str(error.value)
+  with pytest.raises(ValueError, match="policy: 'bang_bang' -> 'gaussian'"):
+    cli.resumed_config(str(tmp_path), fields={"policy": "gaussian"})
+  (tmp_path / "config.json").write_text("{broken")
+  with pytest.raises(ValueError, match="cannot read"):
+    cli.resumed_config(str(tmp_path))
+  json.loads(json.dumps(saved.to_dict()))
+
+
+def test_dockerignore_keeps_venv_runs_and_git_out_of_the_build_context():
+  import fnmatch
+  patterns = [line.strip().rstrip("/") for line in open(".dockerignore")
+              if line.strip() and not line.startswith("#")]
+  def ignored(path):
+    parts = path.split("/")
+    return any(fnmatch.fnmatch("/".join(parts[:i]), p.lstrip("/"))
+               for p in patterns for i in range(1, len(parts) + 1))
+  for path in (".venv/lib/python3.10/site.py", "runs/a/checkpoints/ckpt.npz", ".git/HEAD",
+               "bangbang_acme/__pycache__/x.pyc"):
+    assert ignored(path), path
+  for path in ("bangbang_acme/learning.py", "requirements/lock.txt", "setup.py",
+               "docker/entrypoint.sh", "configs/smoke.toml"):
+    assert not ignored(path), path
+
+
+def test_the_progress_bar_keeps_its_total_past_the_limit():
+  import io
+  from bangbang_acme.progress import Progress
+  stream = io.StringIO()
+  progress = Progress(20000, stream=stream, bar=True)
+  progress._last_line = 0
+  progress.update(21000, 50, 1.0)
+  progress.close()
+  text = stream.getvalue()
+  assert "20000/20000" in text and "21000step" not in text
