@@ -73,7 +73,7 @@ def make_iterator(config: ExperimentConfig, server_address: str):
 
 def make_learner(config: ExperimentConfig, networks, iterator, logger=None, counter=None):
   return learning.Learner(networks, config.mpo, iterator, seed=config.seed, logger=logger,
-                          counter=counter)
+                          counter=counter, log_seconds=config.learner_log_seconds)
 
 
 def make_actor(config: ExperimentConfig, networks, variable_source, adder, actor_id: int = 0):

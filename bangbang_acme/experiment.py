@@ -41,6 +41,7 @@ class ExperimentConfig:
   eval_episodes: int = 5
   variable_update_period: int = 100   # actor steps between parameter pulls
   actor_backend: str = "numpy"        # numpy | jax: the actors' policy forward pass
+  learner_log_seconds: float = 1.0    # learner metrics, log rows and counts at most this often
   environment: EnvironmentOptions = EnvironmentOptions()
   network: NetworkConfig = NetworkConfig()
   mpo: MPOConfig = MPOConfig()

@@ -41,6 +41,16 @@ def read_counts(run_dir: str) -> dict:
     return {}
 
 
+def _json_file(path: str) -> bool:
+  """Whether `path` holds a whole JSON document."""
+  try:
+    with open(path) as f:
+      json.load(f)
+    return True
+  except (OSError, ValueError):
+    return False
+
+
 def last_evaluation(run_dir: str):
   try:
     with open(os.path.join(run_dir, "logs", "evaluator.csv"), newline="") as f:
@@ -179,7 +189,7 @@ def check_final_checkpoints(config: ExperimentConfig, run_dir: str, since: float
   counts = read_counts(run_dir)
   if "counter" not in expected:
     pass
-  elif counts and os.path.getmtime(counter_path) >= since:
+  elif _json_file(counter_path) and os.path.getmtime(counter_path) >= since:
     written.append(f"counter ({counts.get('env_steps', 0)} env steps)")
   else:
     missing.append("counter (counter.json not saved at the stop)")

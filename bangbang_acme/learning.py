@@ -239,45 +239,75 @@ class Learner:
   iterator: yields `SequenceBatch`es (with a leading axis of `config.steps_per_update` when
   that is above 1). logger: anything with `write(dict)`; counter: anything with
   `increment(**counts) -> dict` (Acme's `Counter`).
+
+  Logging and counting go through a time filter (as Acme's learners do): metrics are fetched
+  from the device, the counter is incremented and a log row written at most every
+  `log_seconds` (and on the first step and at `flush()`); 0 means every step. In between, a
+  step dispatches its update and returns without waiting for it. After each step the policy
+  parameters of the step before (already computed) are copied to host memory:
+  `get_variables(['policy'])` returns that copy, so an actor's fetch never waits for the
+  device or contends with the update in flight.
   """
 
   def __init__(self, networks: MPONetworks, config: MPOConfig, iterator: Iterator, *,
-               seed: int = 0, logger=None, counter=None):
+               seed: int = 0, logger=None, counter=None, log_seconds: float = 0.0):
     self._networks = networks
     self._config = config
     self._iterator = iterator
     self._logger = logger
     self._counter = counter
+    self._log_seconds = log_seconds
     optimizers = make_optimizers(config)
     self._state = init_training_state(networks, config, optimizers, jax.random.PRNGKey(seed))
     step = fused_sgd_steps if config.steps_per_update > 1 else sgd_step
     self._sgd = jax.jit(functools.partial(step, networks, config, optimizers))
-    self._last_time: Optional[float] = None
+    self._last_log: Optional[float] = None
+    self._steps_since_log = 0
+    self._metrics = None
+    self._published = jax.device_get(self._state.policy_params)
 
   def step(self):
+    """One update. Returns the metrics when it logged them, else None."""
     batch = next(self._iterator)
-    self._state, metrics = self._sgd(self._state, batch)
-    metrics = jax.device_get(metrics)
+    previous = self._state
+    self._state, self._metrics = self._sgd(self._state, batch)
+    self._steps_since_log += self._config.steps_per_update
+    # The previous step's output is ready (this step's inputs): copying it does not wait.
+    self._published = jax.device_get(previous.policy_params)
     now = time.time()
-    k = self._config.steps_per_update
-    # Always present (NaN on the first call): a CSV log's columns are fixed by its first row.
+    if self._last_log is None or now - self._last_log >= self._log_seconds:
+      return self._write(now)
+    return None
+
+  def flush(self):
+    """Counts and logs the steps since the last row (call before a checkpoint or at stop)."""
+    if self._steps_since_log and self._metrics is not None:
+      return self._write(time.time())
+    return None
+
+  def _write(self, now: float) -> dict:
+    metrics = jax.device_get(self._metrics)
+    # Always present (NaN on the first row): a CSV log's columns are fixed by its first row.
     metrics["learner/sgd_steps_per_second"] = (
-        float("nan") if self._last_time is None else k / max(now - self._last_time, 1e-9))
-    self._last_time = now
+        float("nan") if self._last_log is None
+        else self._steps_since_log / max(now - self._last_log, 1e-9))
+    self._last_log = now
     metrics["learner_steps"] = int(self._state.steps)  # the x axis of the learner's logs
     if self._counter is not None:
-      metrics.update(self._counter.increment(learner_steps=k))
+      metrics.update(self._counter.increment(learner_steps=self._steps_since_log))
+    self._steps_since_log = 0
     if self._logger is not None:
       self._logger.write({name: v if isinstance(v, int) else float(np.asarray(v))
                           for name, v in metrics.items()})
     return metrics
 
   def get_variables(self, names: Sequence[str]) -> list:
-    variables = {"policy": self._state.policy_params, "critic": self._state.critic_params}
-    unknown = [n for n in names if n not in variables]
+    """Host (numpy) copies: the policy as of the previous step, the critic as of now."""
+    unknown = [n for n in names if n not in ("policy", "critic")]
     if unknown:
-      raise KeyError(f"unknown variables {unknown}; this learner has {sorted(variables)}")
-    return [variables[n] for n in names]
+      raise KeyError(f"unknown variables {unknown}; this learner has ['critic', 'policy']")
+    return [self._published if n == "policy" else jax.device_get(self._state.critic_params)
+            for n in names]
 
   @property
   def state(self) -> TrainingState:
@@ -288,3 +318,4 @@ class Learner:
 
   def restore(self, state: TrainingState):
     self._state = jax.tree_util.tree_map(jnp.asarray, state)
+    self._published = jax.device_get(self._state.policy_params)

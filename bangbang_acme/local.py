@@ -149,6 +149,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   progress = None if quiet else Progress(config.num_env_steps, counts["env_steps"])
 
   def save_checkpoint():
+    learner.flush()
     checkpoint.save(ckpt_dir, counts["env_steps"], {"learner": learner.save()}, {
         "learner_steps": counts["learner_steps"], "actor": actor.save(), "counts": dict(counts),
         "config": config.to_dict()})

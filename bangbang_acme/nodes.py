@@ -216,6 +216,7 @@ class LearnerNode:
           last_ckpt[0] = time.time()
 
     def final():
+      self._learner.flush()
       path = self.save()
       log("learner", f"final checkpoint {path}")
       self._logger.close()

@@ -177,3 +177,47 @@ def test_get_variables():
   assert tree_equal(policy, learner.save().policy_params)
   with pytest.raises(KeyError, match="unknown variables"):
     learner.get_variables(["value"])
+
+
+class Counter:
+  def __init__(self):
+    self.counts = {}
+
+  def increment(self, **counts):
+    for k, v in counts.items():
+      self.counts[k] = self.counts.get(k, 0) + v
+    return dict(self.counts)
+
+
+class Rows:
+  def __init__(self):
+    self.rows = []
+
+  def write(self, row):
+    self.rows.append(row)
+
+
+def test_time_filtered_logs_and_counts_lose_no_step():
+  networks, config = make("bang_bang")
+  counter, logger = Counter(), Rows()
+  learner = learning.Learner(networks, config, itertools.repeat(fixed_batch("bang_bang")),
+                             logger=logger, counter=counter, log_seconds=3600.0)
+  assert learner.step() is not None  # the first step always logs
+  assert all(learner.step() is None for _ in range(4))  # within the filter: no row, no count
+  assert [r["learner_steps"] for r in logger.rows] == [1] and counter.counts["learner_steps"] == 1
+  metrics = learner.flush()
+  assert metrics["learner_steps"] == 5 and counter.counts["learner_steps"] == 5
+  assert logger.rows[-1]["learner/sgd_steps_per_second"] > 0
+  assert learner.flush() is None  # nothing new to count
+
+
+def test_published_policy_is_the_previous_steps_host_copy():
+  networks, config = make("gaussian")
+  learner = learning.Learner(networks, config, itertools.repeat(fixed_batch("gaussian")))
+  learner.step()
+  before = jax.device_get(learner.save().policy_params)
+  learner.step()
+  policy, = learner.get_variables(["policy"])
+  assert all(isinstance(x, np.ndarray) for x in jax.tree_util.tree_leaves(policy))
+  assert tree_equal(policy, before)  # one step stale: copying it never waits for the device
+  assert not tree_equal(policy, learner.save().policy_params)

@@ -37,17 +37,20 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   config = json.load(open(os.path.join(run_dir, "config.json")))
   assert config["task"] == "cartpole:swingup" and config["num_env_steps"] == 2000
   learner = rows(os.path.join(run_dir, "logs", "learner.csv"))
-  assert len(learner) > 10 and "loss/critic" in learner[0] and "policy/saturation" in learner[0]
+  assert len(learner) >= 3 and "loss/critic" in learner[0] and "policy/saturation" in learner[0]
   assert rows(os.path.join(run_dir, "logs", "actor.csv"))[-1]["env_steps"] == "2000"
   evaluations = rows(os.path.join(run_dir, "logs", "evaluator.csv"))
   assert evaluations and float(evaluations[-1]["return_mean"]) >= 0
-  assert [int(r["learner_steps"]) for r in learner[:3]] == [1, 2, 3]
+  # Rows through a 1 s time filter: the first step, then at most one a second, then the last.
+  steps = [int(r["learner_steps"]) for r in learner]
+  assert steps[0] == 1 and steps == sorted(set(steps))
   for source, tag in (("learner", "learner/loss/critic"), ("actor", "actor/episode_return"),
                       ("evaluator", "evaluator/return_mean")):
     assert tag in tensorboard_tags(os.path.join(run_dir, "logs", "tensorboard", source))
   first, = glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz"))
   saved = checkpoint.load(first)
   assert saved.meta["counts"]["env_steps"] == 2000
+  assert steps[-1] == saved.meta["counts"]["learner_steps"]  # flushed before the checkpoint
   assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))  # Reverb's checkpoint
 
   # A new run into the same directory is refused; --resume continues the step count.

@@ -18,7 +18,8 @@ from bangbang_acme.experiment import load_config
 
 # 100-step episodes (action repeat 10), so tests run whole episodes quickly.
 OVERRIDES = ["environment.action_repeat=10", "replay.min_replay_size=20",
-             "replay.samples_per_insert=2.0", "num_env_steps=400", "eval_every=200"]
+             "replay.samples_per_insert=2.0", "num_env_steps=400", "eval_every=200",
+             "learner_log_seconds=0"]
 
 
 @pytest.fixture

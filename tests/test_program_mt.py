@@ -20,7 +20,7 @@ class ProgramTest(absltest.TestCase):
 
   def test_learner_driven_by_hand(self):
     config = load_config("configs/smoke.toml", [
-        "environment.action_repeat=10", "replay.min_replay_size=20",
+        "environment.action_repeat=10", "replay.min_replay_size=20", "learner_log_seconds=0",
         "replay.samples_per_insert=2.0", "num_env_steps=1000000"])
     run_dir = tempfile.mkdtemp()
     self.addCleanup(shutil.rmtree, run_dir, ignore_errors=True)
