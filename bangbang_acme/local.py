@@ -190,7 +190,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
         last_eval = evaluate(eval_environment, evaluator, config.eval_episodes)
         logs["evaluator"].write({
             "env_steps": counts["env_steps"], "learner_steps": counts["learner_steps"],
-            "return_mean": last_eval[0], "return_std": last_eval[1]})
+            "return_mean": last_eval[0], "return_std": last_eval[1], "time": time.time()})
         next_eval += config.eval_every
       if time.time() - last_ckpt > 60 * checkpoint_minutes:
         save_checkpoint()

@@ -364,7 +364,7 @@ class EvaluatorNode:
       return {}
     row = {"env_steps": int(counts.get("env_steps", 0)),
            "learner_steps": int(counts.get("learner_steps", 0)),
-           "return_mean": mean, "return_std": std}
+           "return_mean": mean, "return_std": std, "time": time.time()}
     self._logger.write(row)
     log("evaluator", f"env steps {row['env_steps']}, learner steps {row['learner_steps']}: "
         f"return {mean:.1f} ± {std:.1f}")

@@ -1,0 +1,219 @@
+"""Learning speed: return against env steps and against wall-clock seconds, per head and seed.
+
+Runs each (head, seed) one after another, so runs never share cores. Each goes through the
+README's main command (the distributed program, `launch/run_distributed.py`), or the
+single-process runner with `--runner local`. Per run and as mean ± std over seeds, it prints
+the return at each evaluation, the env steps and wall-clock seconds (from the command's start)
+to first reach each threshold, learner SGD steps/s and env steps/s. It writes `runs.csv`,
+`evaluations.csv` and `learning.png` (return vs env steps and vs seconds, one line per head,
+± std shaded) into `--out`. A run whose directory already holds a finished run is read, not
+rerun, so an interrupted benchmark continues where it stopped.
+
+  .venv/bin/python bench/learning.py --heads gaussian,bang_bang --seeds 0,1 \\
+      [--config configs/cartpole_swingup.toml] [--num_env_steps 100000] [--runner local] \\
+      [--set mpo.batch_size=64 ...] [--thresholds 500,700,800] [--out bench/out/learning]
+  .venv/bin/python bench/learning.py --smoke   # tiny networks, 2000 steps, under 2 minutes
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUNNERS = {"distributed": "launch/run_distributed.py", "local": "launch/run_local.py"}
+RESULT = "bench-result.json"  # in each run directory, once the run has finished
+
+
+def read_csv(path: str) -> list:
+  try:
+    with open(path, newline="") as f:
+      return list(csv.DictReader(f))
+  except OSError:
+    return []
+
+
+def train(args, head: str, seed: int, run_dir: str) -> dict:
+  """Runs (or reads back) one training run; returns its result."""
+  result_path = os.path.join(run_dir, RESULT)
+  if os.path.exists(result_path):
+    with open(result_path) as f:
+      return json.load(f)
+  if os.path.exists(run_dir):
+    raise SystemExit(f"{run_dir} holds an unfinished run: move it away to rerun it")
+  command = [sys.executable, os.path.join(ROOT, RUNNERS[args.runner]), "--config", args.config,
+             "--policy", head, "--seed", str(seed), "--run_dir", run_dir]
+  if args.num_env_steps:
+    command += ["--num_env_steps", str(args.num_env_steps)]
+  if args.eval_every:
+    command += ["--eval_every", str(args.eval_every)]
+  if args.runner == "distributed":
+    command += ["--num_actors", str(args.num_actors)]
+  for override in args.overrides:
+    command += ["--set", override]
+  os.makedirs(os.path.dirname(run_dir), exist_ok=True)
+  print(f"  {head} seed {seed}: {' '.join(command[1:])}", flush=True)
+  start = time.time()
+  with open(run_dir + ".log", "w") as log:
+    code = subprocess.call(command, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+  wall = time.time() - start
+  if code != 0:
+    raise SystemExit(f"the run {run_dir} failed (exit {code}); see {run_dir}.log")
+  evaluations = [{"env_steps": int(r["env_steps"]), "seconds": float(r["time"]) - start,
+                  "return": float(r["return_mean"])}
+                 for r in read_csv(os.path.join(run_dir, "logs", "evaluator.csv"))]
+  learner = read_csv(os.path.join(run_dir, "logs", "learner.csv"))
+  learner_steps = int(learner[-1]["learner_steps"]) if learner else 0
+  env_steps = max([e["env_steps"] for e in evaluations], default=0)
+  result = {"head": head, "seed": seed, "wall_seconds": wall, "env_steps": env_steps,
+            "learner_steps": learner_steps, "sgd_steps_per_second": learner_steps / wall,
+            "env_steps_per_second": env_steps / wall, "evaluations": evaluations}
+  with open(result_path, "w") as f:
+    json.dump(result, f)
+  return result
+
+
+def first_reaching(evaluations: list, threshold: float):
+  """(env steps, seconds) of the first evaluation at or above `threshold`, or (nan, nan)."""
+  for e in evaluations:
+    if e["return"] >= threshold:
+      return e["env_steps"], e["seconds"]
+  return math.nan, math.nan
+
+
+def mean_std(values) -> str:
+  values = np.asarray(values, float)
+  reached = values[np.isfinite(values)]
+  if not reached.size:
+    return "-"
+  text = f"{reached.mean():.0f} ± {reached.std():.0f}"
+  return text if reached.size == values.size else f"{text} ({reached.size}/{values.size})"
+
+
+def summarise(results: list, thresholds: list) -> list:
+  """Rows of runs.csv: one per run, each threshold's env steps and seconds."""
+  rows = []
+  for r in results:
+    row = {k: r[k] for k in ("head", "seed", "wall_seconds", "env_steps", "learner_steps",
+                             "sgd_steps_per_second", "env_steps_per_second")}
+    row["final_return"] = r["evaluations"][-1]["return"] if r["evaluations"] else math.nan
+    row["best_return"] = max((e["return"] for e in r["evaluations"]), default=math.nan)
+    for t in thresholds:
+      row[f"steps_to_{t:g}"], row[f"seconds_to_{t:g}"] = first_reaching(r["evaluations"], t)
+    rows.append(row)
+  return rows
+
+
+def print_report(rows: list, results: list, thresholds: list):
+  for r in results:
+    curve = " ".join(f"{e['return']:.0f}" for e in r["evaluations"])
+    print(f"{r['head']:>14} seed {r['seed']}: returns {curve}")
+  heads = list(dict.fromkeys(row["head"] for row in rows))
+  columns = ["final", "best"] + [f"to {t:g}: steps / s" for t in thresholds] + ["SGD/s", "env/s"]
+  print("| head | seeds | " + " | ".join(columns) + " |")
+  print("|" + " --- |" * (len(columns) + 2))
+  for head in heads:
+    mine = [row for row in rows if row["head"] == head]
+    cells = [mean_std([m["final_return"] for m in mine]), mean_std([m["best_return"] for m in mine])]
+    for t in thresholds:
+      cells.append(mean_std([m[f"steps_to_{t:g}"] for m in mine]) + " / " +
+                   mean_std([m[f"seconds_to_{t:g}"] for m in mine]))
+    cells += [mean_std([m["sgd_steps_per_second"] for m in mine]).replace(" ± ", "±"),
+              mean_std([m["env_steps_per_second"] for m in mine]).replace(" ± ", "±")]
+    print(f"| {head} | {len(mine)} | " + " | ".join(cells) + " |")
+
+
+def plot(results: list, path: str, title: str):
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+  heads = list(dict.fromkeys(r["head"] for r in results))
+  for head in heads:
+    runs = [r for r in results if r["head"] == head and r["evaluations"]]
+    if not runs:
+      continue
+    # By env steps: evaluations fall at the same multiples of eval_every in every seed.
+    n = min(len(r["evaluations"]) for r in runs)
+    steps = np.array([e["env_steps"] for e in runs[0]["evaluations"][:n]])
+    returns = np.array([[e["return"] for e in r["evaluations"][:n]] for r in runs])
+    line, = axes[0].plot(steps, returns.mean(0), label=f"{head} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+    axes[0].fill_between(steps, returns.mean(0) - returns.std(0),
+                         returns.mean(0) + returns.std(0), color=line.get_color(), alpha=0.2)
+    # By seconds: each seed interpolated onto a grid that every seed covers (between its
+    # first and last evaluations; nothing is drawn where no seed was measured).
+    begin = max(r["evaluations"][0]["seconds"] for r in runs)
+    end = min(r["evaluations"][n - 1]["seconds"] for r in runs)
+    grid = np.linspace(begin, max(begin, end), 100)
+    curves = np.array([np.interp(grid, [e["seconds"] for e in r["evaluations"][:n]],
+                                 [e["return"] for e in r["evaluations"][:n]])
+                       for r in runs])
+    axes[1].plot(grid, curves.mean(0), color=line.get_color(), label=head)
+    axes[1].fill_between(grid, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0),
+                         color=line.get_color(), alpha=0.2)
+  axes[0].set_xlabel("env steps")
+  axes[1].set_xlabel("wall-clock seconds (from the command's start)")
+  for ax in axes:
+    ax.set_ylabel("greedy evaluation return")
+    ax.grid(alpha=0.3)
+  axes[0].legend()
+  fig.suptitle(title)
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+
+
+def write_csv(path: str, rows: list):
+  with open(path, "w", newline="") as f:
+    writer = csv.DictWriter(f, list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+
+
+def main(argv=None):
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--config", default="configs/cartpole_swingup.toml")
+  parser.add_argument("--heads", default="gaussian,bang_bang,bang_off_bang,categorical:5")
+  parser.add_argument("--seeds", default="0,1")
+  parser.add_argument("--runner", choices=sorted(RUNNERS), default="distributed")
+  parser.add_argument("--num_actors", type=int, default=2)
+  parser.add_argument("--num_env_steps", type=int)
+  parser.add_argument("--eval_every", type=int)
+  parser.add_argument("--thresholds", default="500,700,800")
+  parser.add_argument("--set", dest="overrides", action="append", default=[])
+  parser.add_argument("--out", default=os.path.join(ROOT, "bench", "out", "learning"))
+  parser.add_argument("--smoke", action="store_true",
+                      help="configs/smoke.toml, 2000 env steps, gaussian and bang_bang, seed 0")
+  args = parser.parse_args(argv)
+  if args.smoke:
+    args.config, args.heads, args.seeds = "configs/smoke.toml", "gaussian,bang_bang", "0"
+    args.num_env_steps, args.eval_every = args.num_env_steps or 2000, args.eval_every or 1000
+    args.thresholds = "50,100"
+  thresholds = [float(t) for t in args.thresholds.split(",")]
+  os.makedirs(args.out, exist_ok=True)
+  print(f"{args.config} ({args.runner} runner), heads {args.heads}, seeds {args.seeds}; "
+        f"runs in {args.out}/runs")
+  results = [train(args, head, int(seed), os.path.join(
+      args.out, "runs", f"{head.replace(':', '')}-s{seed}"))
+             for head in args.heads.split(",") for seed in args.seeds.split(",")]
+  rows = summarise(results, thresholds)
+  write_csv(os.path.join(args.out, "runs.csv"), rows)
+  write_csv(os.path.join(args.out, "evaluations.csv"),
+            [dict(head=r["head"], seed=r["seed"], **e) for r in results for e in r["evaluations"]])
+  print_report(rows, results, thresholds)
+  plot(results, os.path.join(args.out, "learning.png"),
+       f"{os.path.basename(args.config)}, {args.runner} runner" +
+       (f", {' '.join(args.overrides)}" if args.overrides else ""))
+  print(f"wrote {args.out}/runs.csv, evaluations.csv, learning.png")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
