@@ -73,6 +73,13 @@ def _every(seconds: float, function):
   return tick
 
 
+def _lower_priority(config: ExperimentConfig):
+  """Actors and the evaluator yield the cores to the learner, the bottleneck on a small machine
+  (measured on 2 cores: 8.8 SGD/s in the program at niceness 0, 11.8 at 10, 12.0 alone)."""
+  if stopping.in_node_process() and config.actor_niceness:
+    os.nice(config.actor_niceness)
+
+
 def _tables(config: ExperimentConfig):
   return builder.make_tables(config, builder.make_env(config))
 
@@ -93,12 +100,14 @@ def _learner(config, run_dir, replay_client, counter, resume, checkpoint_minutes
 
 def _actor(config, run_dir, actor_id, replay_client, learner, counter):
   stopping.starting()
+  _lower_priority(config)
   return nodes.ActorNode(config, run_dir, actor_id, replay_client.server_address, learner,
                          counter, lp.stop_event(), exit_process=stopping.in_node_process())
 
 
 def _evaluator(config, run_dir, learner, counter):
   stopping.starting()
+  _lower_priority(config)
   return nodes.EvaluatorNode(config, run_dir, learner, counter, lp.stop_event(),
                              stop_program=lp.stop,
                              exit_process=stopping.in_node_process())
