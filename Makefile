@@ -33,3 +33,4 @@ bench: setup
 	$(PY) bench/learner.py
 	$(PY) bench/actor.py
 	$(PY) bench/throughput.py
+	$(PY) bench/learner_in_program.py

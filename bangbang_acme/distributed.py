@@ -74,8 +74,9 @@ def _every(seconds: float, function):
 
 
 def _lower_priority(config: ExperimentConfig):
-  """Actors and the evaluator yield the cores to the learner, the bottleneck on a small machine
-  (measured on 2 cores: 8.8 SGD/s in the program at niceness 0, 11.8 at 10, 12.0 alone)."""
+  """Lets actors and the evaluator yield the cores to the learner (`actor_niceness`). Off by
+  default: on 2 cores, three alternating pairs of 45 s program runs gave the learner 16.6/16.5,
+  15.5/15.5 and 7.3/7.3 SGD/s at niceness 10/0, no difference beyond the run-to-run spread."""
   if stopping.in_node_process() and config.actor_niceness:
     os.nice(config.actor_niceness)
 

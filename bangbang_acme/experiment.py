@@ -42,7 +42,7 @@ class ExperimentConfig:
   variable_update_period: int = 100   # actor steps between parameter pulls
   actor_backend: str = "numpy"        # numpy | jax: the actors' policy forward pass
   learner_log_seconds: float = 1.0    # learner metrics, log rows and counts at most this often
-  actor_niceness: int = 10            # distributed: actors' and evaluator's `nice` increment
+  actor_niceness: int = 0             # distributed: actors' and evaluator's `nice` increment
   environment: EnvironmentOptions = EnvironmentOptions()
   network: NetworkConfig = NetworkConfig()
   mpo: MPOConfig = MPOConfig()

@@ -23,6 +23,7 @@ import math
 import os
 import subprocess
 import sys
+import textwrap
 import time
 
 import numpy as np
@@ -164,7 +165,7 @@ def plot(results: list, path: str, title: str):
     ax.set_ylabel("greedy evaluation return")
     ax.grid(alpha=0.3)
   axes[0].legend()
-  fig.suptitle(title)
+  fig.suptitle(textwrap.fill(title, 130), fontsize=9)
   fig.tight_layout()
   fig.savefig(path, dpi=100)
   plt.close(fig)

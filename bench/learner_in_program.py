@@ -1,0 +1,102 @@
+"""The learner's SGD steps/s inside the distributed program beside the same learner alone.
+
+Inside: the program (2 actors, evaluator off) runs for --seconds after the learner's first rows;
+the rate is the median of `learner/sgd_steps_per_second` over the second half of the learner's
+log rows (1 s time-filtered rows). Alone: `Learner.step()` on a fixed host batch of the same
+config's sizes in this process, as bench/learner.py measures it. The ratio says how much of the
+learner's speed the other nodes take (goal >= 0.85). Each `--variant` is one extra program run
+with those `--set` overrides, e.g. `--variant actor_niceness=0`.
+
+  .venv/bin/python bench/learner_in_program.py [--config configs/cartpole_swingup.toml]
+      [--seconds 60] [--variant actor_niceness=0] [--variant mpo.steps_per_update=8]
+"""
+import argparse
+import csv
+import itertools
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import jax
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "bench"))
+from learner import make_batch, timed  # noqa: E402  (bench/learner.py)
+
+
+def in_program(config_path, seconds, overrides):
+  run_dir = os.path.join(tempfile.mkdtemp(), "run")
+  command = [sys.executable, "launch/run_distributed.py", "--config", config_path,
+             "--num_actors", "2", "--run_dir", run_dir, "--eval_episodes", "0"]
+  for override in overrides:
+    command += ["--set", override]
+  process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+  path = os.path.join(run_dir, "logs", "learner.csv")
+  try:
+    deadline = time.time() + 600
+    while not (os.path.exists(path) and os.path.getsize(path) > 2000):
+      if time.time() > deadline or process.poll() is not None:
+        raise RuntimeError(f"the program did not start; see {run_dir}/nodes")
+      time.sleep(1)
+    time.sleep(seconds)
+    with open(path, newline="") as f:
+      rows = list(csv.DictReader(f))
+  finally:
+    process.send_signal(signal.SIGINT)
+    try:
+      process.wait(60)
+    except subprocess.TimeoutExpired:
+      os.killpg(process.pid, signal.SIGKILL)
+  rates = [float(r["learner/sgd_steps_per_second"]) for r in rows[len(rows) // 2:]
+           if r["learner/sgd_steps_per_second"] not in ("", "nan")]
+  return statistics.median(rates)
+
+
+def alone(config):
+  from bangbang_acme import builder, learning
+  environment = builder.make_env(config)
+  networks = builder.make_networks(config, environment)
+  head = config.head
+  obs = environment.observation_spec().shape[0]
+  act = environment.action_spec().shape[0]
+  k = config.mpo.steps_per_update
+  batch = make_batch(head, config.mpo.batch_size, config.mpo.sequence_length, obs, act,
+                     np.random.default_rng(0), leading=(k,) if k > 1 else ())
+  learner = learning.Learner(networks, config.mpo, itertools.repeat(batch),
+                             log_seconds=config.learner_log_seconds)
+
+  def step():
+    learner.step()
+    jax.block_until_ready(learner.state.policy_params)
+  return timed(step, max(10, 40 // k)) * k
+
+
+def main():
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--config", default="configs/cartpole_swingup.toml")
+  parser.add_argument("--seconds", type=float, default=60.0)
+  parser.add_argument("--variant", action="append", default=[],
+                      help="comma-separated overrides for one more program run")
+  args = parser.parse_args()
+  from bangbang_acme.experiment import load_config
+  print(f"{args.config}, 2 actors, {args.seconds:.0f} s windows; jax on "
+        f"{jax.devices()[0].platform}")
+  print(f"{'overrides':>40} {'in program':>11} {'alone':>7} {'ratio':>6}")
+  for variant in [""] + args.variant:
+    overrides = [v for v in variant.split(",") if v]
+    config = load_config(args.config, overrides)
+    inside = in_program(args.config, args.seconds, overrides)
+    by_itself = alone(config)
+    print(f"{variant or '(defaults)':>40} {inside:11.2f} {by_itself:7.2f} "
+          f"{inside / by_itself:6.2f}", flush=True)
+  print("columns: SGD steps/s (a fused step of K counts K)")
+
+
+if __name__ == "__main__":
+  main()
