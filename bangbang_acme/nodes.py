@@ -216,7 +216,10 @@ class LearnerNode:
           last_ckpt[0] = time.time()
 
     def final():
-      self._learner.flush()
+      try:  # the last log row and count; a log that cannot be written must not cost the checkpoint
+        self._learner.flush()
+      except Exception as e:
+        log("learner", f"could not write the last log row: {type(e).__name__}: {e}")
       path = self.save()
       log("learner", f"final checkpoint {path}")
       self._logger.close()
