@@ -173,26 +173,23 @@ def check_final_checkpoints(config: ExperimentConfig, run_dir: str, since: float
   """([what was written], [what was not]) by the stop that began at `since`, for the nodes in
   `expected` (those that ran: a node stopped during start-up has nothing to save)."""
   written, missing = [], []
-  try:
-    saved = checkpoint.latest(os.path.join(run_dir, "checkpoints"))
-  except checkpoint.CheckpointError:
-    saved = None
-  if "learner" not in expected:
-    pass
-  elif saved is not None and os.path.getmtime(saved.path) >= since:
-    written.append(f"learner step {saved.meta['learner_steps']} "
-                   f"({os.path.relpath(saved.path, run_dir)})")
-  else:
-    older = f"; the newest good one is at step {saved.meta['learner_steps']}" if saved else ""
-    missing.append(f"learner (no final checkpoint{older})")
+  if "learner" in expected:
+    try:
+      saved = checkpoint.latest(os.path.join(run_dir, "checkpoints"))
+    except checkpoint.CheckpointError:
+      saved = None
+    if saved is not None and os.path.getmtime(saved.path) >= since:
+      written.append(f"learner step {saved.meta['learner_steps']} "
+                     f"({os.path.relpath(saved.path, run_dir)})")
+    else:
+      older = f"; the newest good one is at step {saved.meta['learner_steps']}" if saved else ""
+      missing.append(f"learner (no final checkpoint{older})")
   counter_path = os.path.join(run_dir, nodes.COUNTER_FILE)
-  counts = read_counts(run_dir)
-  if "counter" not in expected:
-    pass
-  elif _json_file(counter_path) and os.path.getmtime(counter_path) >= since:
-    written.append(f"counter ({counts.get('env_steps', 0)} env steps)")
-  else:
-    missing.append("counter (counter.json not saved at the stop)")
+  if "counter" in expected:
+    if _json_file(counter_path) and os.path.getmtime(counter_path) >= since:
+      written.append(f"counter ({read_counts(run_dir).get('env_steps', 0)} env steps)")
+    else:
+      missing.append("counter (counter.json not saved at the stop)")
   if config.replay.checkpoint and "replay" in expected:
     path, mtime = newest_replay_checkpoint(run_dir)
     if path is not None and mtime >= since:
