@@ -42,7 +42,9 @@ setuptools.setup(
     install_requires=CORE,
     extras_require={"distributed": [f'{r}; python_version == "3.10"' for r in DISTRIBUTED]},
     entry_points={"console_scripts": ["bangbang-train = bangbang_acme.cli:main",
-                                      "bangbang-launch = bangbang_acme.cli:main_distributed"]},
+                                      "bangbang-launch = bangbang_acme.cli:main_distributed",
+                                      "bangbang-study = bangbang_acme.studies:main",
+                                      "bangbang-video = bangbang_acme.video:main"]},
     classifiers=[
         "Programming Language :: Python :: 3.10",
         "Topic :: Scientific/Engineering :: Artificial Intelligence",

@@ -1,4 +1,10 @@
-"""Hyper-parameters of the MPO learner and of replay. Defaults after Acme's MPO and the paper."""
+"""Hyper-parameters of the MPO learner and of replay.
+
+The defaults are the fast settings of issue 9 (README, "Learning speed"): Acme's control-baseline
+learning rates and mean bound with small batches, so that a 2-core learner takes ~4x the SGD
+steps per env step of the paper's settings. `configs/paper.toml` restores the paper's (Acme's
+distributed MPO defaults, with the categorical bound 0.1).
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -7,9 +13,9 @@ import dataclasses
 @dataclasses.dataclass(frozen=True)
 class MPOConfig:
   # Optimisation.
-  batch_size: int = 256               # sequences per SGD step
-  policy_learning_rate: float = 1e-4
-  critic_learning_rate: float = 1e-4
+  batch_size: int = 64                # sequences per SGD step (paper: 256)
+  policy_learning_rate: float = 3e-4  # paper: 1e-4
+  critic_learning_rate: float = 3e-4  # paper: 1e-4
   dual_learning_rate: float = 1e-2
   max_gradient_norm: float = 40.0     # clips policy and critic gradients (not the duals')
   steps_per_update: int = 1           # SGD steps fused under one lax.scan per Learner.step()
@@ -24,7 +30,7 @@ class MPOConfig:
   init_temperature: float = 1.0
 
   # M-step constraints, KL(target || online).
-  epsilon_mean: float = 0.0025        # Gaussian mean
+  epsilon_mean: float = 0.01          # Gaussian mean (paper: 0.0025)
   epsilon_stddev: float = 1e-6        # Gaussian stddev
   epsilon_categorical: float = 0.1    # categorical heads (the paper's bound)
   per_dim_constraining: bool = True   # one α per action dimension
@@ -67,7 +73,7 @@ class MPOConfig:
 class ReplayConfig:
   max_replay_size: int = 1_000_000   # FIFO: oldest items removed first
   min_replay_size: int = 1_000       # items before the first sample
-  samples_per_insert: float = 32.0   # each item sampled this often on average
+  samples_per_insert: float = 48.0   # each item sampled this often on average (paper: 32)
   error_buffer: float = 0.0          # rate-limiter slack in samples; 0 = derived (see below)
   sequence_period: int = 0           # steps between sequence starts; 0 = sequence_length - 1
   prefetch_size: int = 2             # batches the dataset samples ahead

@@ -26,7 +26,7 @@ from bangbang_acme.run_dir import atomic_write
 @dataclasses.dataclass(frozen=True)
 class NetworkConfig:
   policy_layer_sizes: tuple = (256, 256, 256)
-  critic_layer_sizes: tuple = (512, 512, 256)
+  critic_layer_sizes: tuple = (256, 256, 256)  # paper: (512, 512, 256)
   init_scale: float = 0.5     # Gaussian initial stddev
   min_scale: float = 1e-3     # Gaussian stddev floor
 

@@ -22,7 +22,7 @@ import time
 
 from bangbang_acme import checkpoint, nodes
 from bangbang_acme.experiment import ExperimentConfig
-from bangbang_acme.local import prepare_run_dir
+from bangbang_acme.runs import prepare_run_dir
 from bangbang_acme.progress import Progress
 from bangbang_acme.run_dir import atomic_write
 from bangbang_acme.stopping import StopRequest

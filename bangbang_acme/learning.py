@@ -301,6 +301,11 @@ class Learner:
                           for name, v in metrics.items()})
     return metrics
 
+  def publish(self):
+    """Makes `get_variables` return the current policy (waits for the last step), e.g. before
+    an evaluation that should be of exactly the parameters a checkpoint will hold."""
+    self._published = jax.device_get(self._state.policy_params)
+
   def get_variables(self, names: Sequence[str]) -> list:
     """Host (numpy) copies: the policy as of the previous step, the critic as of now."""
     unknown = [n for n in names if n not in ("policy", "critic")]

@@ -5,18 +5,14 @@ The learner is stepped from the actor's loop so that samples keep pace with inse
 """
 from __future__ import annotations
 
-import json
-import os
 import signal
 import sys
 import time
 
-import numpy as np
-
-from bangbang_acme import builder, checkpoint
-from bangbang_acme.experiment import BUDGET_KEYS, ExperimentConfig, save_config
+from bangbang_acme import builder, loops, runs
+from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.progress import Progress
-from bangbang_acme.run_dir import RunDirError, RunLogger
+from bangbang_acme.run_dir import RunLogger
 
 
 class _Stop:
@@ -38,47 +34,6 @@ class _Stop:
     self.requested = True
     print(f"\n{signal.Signals(signum).name}: stopping after this step "
           "(checkpoint and logs are being written)", file=sys.stderr, flush=True)
-
-
-def _resumable(config_dict: dict) -> dict:
-  plain = json.loads(json.dumps(config_dict))  # tuples -> lists, as in config.json
-  return {k: v for k, v in plain.items() if k not in BUDGET_KEYS}
-
-
-def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool):
-  """Checks that `run_dir` may hold this run (a new run needs an unused directory; a resumed one
-  the same config, up to run length), saves the config, and returns the newest good learner
-  checkpoint (a `checkpoint.Checkpoint`), or None. Creates nothing when it raises."""
-  has_run = os.path.exists(os.path.join(run_dir, "config.json"))
-  if resume and not has_run:
-    raise FileExistsError(f"{run_dir} holds no run to resume (no config.json)")
-  if not resume and has_run:
-    raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or "
-                          "choose another --run_dir")
-  saved = checkpoint.latest(os.path.join(run_dir, "checkpoints")) if resume else None
-  if saved is not None and _resumable(saved.meta["config"]) != _resumable(config.to_dict()):
-    raise checkpoint.CheckpointError(
-        f"checkpoint {saved.path} was written with a different config; resume with the config "
-        f"in {run_dir}/config.json")
-  try:
-    os.makedirs(run_dir, exist_ok=True)
-    save_config(config, os.path.join(run_dir, "config.json"))
-  except OSError as e:
-    raise RunDirError(f"cannot write to the run directory {run_dir}: {e.strerror or e}. "
-                      "Choose a writable --run_dir with free space.") from None
-  return saved
-
-
-def evaluate(environment, actor, episodes: int):
-  returns = []
-  for _ in range(episodes):
-    ts = environment.reset()
-    total = 0.0
-    while not ts.last():
-      ts = environment.step(actor.select_action(ts.observation))
-      total += ts.reward
-    returns.append(total)
-  return float(np.mean(returns)), float(np.std(returns))
 
 
 class _Schedule:
@@ -111,8 +66,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   import reverb
   from bangbang_acme import replay
 
-  ckpt_dir = os.path.join(run_dir, "checkpoints")
-  saved = prepare_run_dir(config, run_dir, resume)
+  saved = runs.prepare_run_dir(config, run_dir, resume)
 
   environment = builder.make_env(config)
   eval_environment = builder.make_env(config, builder.EVALUATION_SEED_OFFSET)
@@ -124,19 +78,15 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   adder = builder.make_adder(config, client)
   logs = {name: RunLogger(run_dir, name, step, tensorboard) for name, step in (
       ("learner", "learner_steps"), ("actor", "env_steps"), ("evaluator", "env_steps"))}
-  learner = builder.make_learner(config, networks, builder.make_iterator(config, address),
-                                 logger=logs["learner"])
+  iterator = builder.make_iterator(config, address)
+  learner = builder.make_learner(config, networks, iterator, logger=logs["learner"])
   actor = builder.make_actor(config, networks, learner, adder)
   evaluator = builder.make_evaluator_actor(config, networks, learner)
   counts = {"env_steps": 0, "episodes": 0, "learner_steps": 0}
   if saved is not None:
-    if "counts" not in saved.meta:
-      raise checkpoint.CheckpointError(
-          f"{saved.path} was written by the distributed program (bangbang-launch), which keeps "
-          "its counts in counter.json: resume this run with bangbang-launch --resume")
+    counts.update({k: v for k, v in runs.checkpoint_counts(saved).items() if k in counts})
     learner.restore(saved.tree("learner", like=learner.state))
-    actor.restore(saved.meta["actor"])
-    counts.update(saved.meta["counts"])
+    actor.restore(saved.meta.get("actor", {}))  # a distributed run's has none
     actor.update(wait=True)
     print(f"resumed from {saved.path} at {counts['env_steps']} env steps, replay table of "
           f"{client.server_info()[replay.TABLE].current_size} items", file=sys.stderr)
@@ -150,44 +100,41 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
 
   def save_checkpoint():
     learner.flush()
-    checkpoint.save(ckpt_dir, counts["env_steps"], {"learner": learner.save()}, {
-        "learner_steps": counts["learner_steps"], "actor": actor.save(), "counts": dict(counts),
-        "config": config.to_dict()})
+    runs.save_checkpoint(run_dir, learner.save(), config=config, counts=counts, runner="local",
+                         actor=actor.save())
+    runs.write_counter(run_dir, counts)  # what bangbang-launch --resume counts from
     if config.replay.checkpoint:
       client.checkpoint()
 
   try:
     while counts["env_steps"] < config.num_env_steps and not stop.requested:
-      ts = environment.reset()
-      actor.observe_first(ts)
-      episode_return, episode_start = 0.0, time.time()
-      episode_steps = 0
-      while not ts.last() and not stop.requested:
-        action = actor.select_action(ts.observation)
-        ts = environment.step(action)
-        actor.observe(action, ts)
-        actor.update()
-        episode_return += ts.reward
-        episode_steps += 1
+      episode_start, episode_steps = time.time(), [0]
+
+      def on_step():
         counts["env_steps"] += 1
-        if episode_steps % period == 0:
+        episode_steps[0] += 1
+        if episode_steps[0] % period == 0:
           schedule.items += 1
         for _ in range(schedule.learner_calls_due()):
           learner.step()
           counts["learner_steps"] += config.mpo.steps_per_update
         if progress is not None:
           progress.update(counts["env_steps"], counts["learner_steps"], last_eval[0])
-      if ts.last():
+
+      episode = loops.run_episode(environment, actor, learning=True, on_step=on_step,
+                                  should_stop=lambda: stop.requested)
+      if episode.finished:
         schedule.items += 1  # the zero-padded final sequence
         counts["episodes"] += 1
         logs["actor"].write({
             "env_steps": counts["env_steps"], "episodes": counts["episodes"],
-            "episode_return": episode_return,
-            "steps_per_second": episode_steps / max(time.time() - episode_start, 1e-9)})
+            "episode_return": episode.episode_return,
+            "steps_per_second": episode.steps / max(time.time() - episode_start, 1e-9)})
       due_eval = counts["env_steps"] >= min(next_eval, config.num_env_steps)
       if config.eval_episodes and due_eval:
+        learner.publish()
         evaluator.update(wait=True)
-        last_eval = evaluate(eval_environment, evaluator, config.eval_episodes)
+        last_eval = loops.evaluate(eval_environment, evaluator, config.eval_episodes)
         logs["evaluator"].write({
             "env_steps": counts["env_steps"], "learner_steps": counts["learner_steps"],
             "return_mean": last_eval[0], "return_std": last_eval[1], "time": time.time()})
@@ -202,7 +149,10 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
     save_checkpoint()
     for log in logs.values():
       log.close()
-    adder.reset()  # closes its trajectory writer before the server goes
+    # The writer's and the dataset's streams end before the server goes, so it stops at once.
+    adder.reset()
+    replay.close_adder(adder)
+    iterator.close()
     server.stop()
   result = dict(counts, eval_return_mean=last_eval[0], eval_return_std=last_eval[1],
                 stopped_early=stop.requested, wall_seconds=time.time() - start)

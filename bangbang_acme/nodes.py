@@ -20,13 +20,12 @@ import jax
 import numpy as np
 from dm_control.rl.control import PhysicsError
 
-from bangbang_acme import builder, checkpoint, stopping
+from bangbang_acme import builder, checkpoint, loops, runs, stopping
 from bangbang_acme.environments import NonFiniteError
 from bangbang_acme.experiment import ExperimentConfig
-from bangbang_acme.local import evaluate
 from bangbang_acme.run_dir import RunLogger, atomic_write
 
-COUNTER_FILE = "counter.json"
+COUNTER_FILE = runs.COUNTER_FILE
 # Episodes that end in these are dropped (logged), not fatal: the simulation diverged.
 EPISODE_ERRORS = (PhysicsError, NonFiniteError)
 
@@ -175,6 +174,7 @@ class LearnerNode:
     environment = builder.make_env(config)
     networks = builder.make_networks(config, environment)
     self._logger = RunLogger(run_dir, "learner", "learner_steps")
+    self._counter = counter
     self._learner = builder.make_learner(
         config, networks, builder.make_iterator(config, replay_address),
         logger=self._logger, counter=counter)
@@ -201,8 +201,14 @@ class LearnerNode:
 
   def save(self) -> str:
     state = self._learner.save()
-    return checkpoint.save(self._ckpt_dir, int(state.steps), {"learner": state}, {
-        "learner_steps": int(state.steps), "config": self._config.to_dict()})
+    try:  # the program's counts, so that the single-process runner can resume this run too
+      counts = {k: v for k, v in self._counter.get_counts().items()
+                if k in ("env_steps", "episodes")}
+    except Exception as e:  # a counter that is gone must not cost the checkpoint
+      log("learner", f"checkpoint without counts (the counter did not answer: {e})")
+      counts = {}
+    return runs.save_checkpoint(self._run_dir, state, config=self._config, counts=counts,
+                                runner="distributed")
 
   def run(self):
     watch_parent("learner", self._stop)
@@ -287,29 +293,26 @@ class ActorNode:
   def run_episode(self) -> dict:
     """One episode; its steps reach the counter at the end. A diverged simulation drops the
     episode (sequences already written stay: each is a valid piece of experience)."""
-    start, steps, episode_return = time.time(), 0, 0.0
+    start, steps = time.time(), [0]
+
+    def on_step():
+      steps[0] += 1
+
     try:
-      ts = self._environment.reset()
-      self._actor.observe_first(ts)
-      while not ts.last() and not self._stop.is_set():
-        action = self._actor.select_action(ts.observation)
-        ts = self._environment.step(action)
-        self._actor.observe(action, ts)
-        self._actor.update()
-        steps += 1
-        episode_return += ts.reward
+      episode = loops.run_episode(self._environment, self._actor, learning=True,
+                                  should_stop=self._stop.is_set, on_step=on_step)
     except EPISODE_ERRORS as e:
       self.dropped_episodes += 1
-      log(self._label, f"episode dropped after {steps} steps: {type(e).__name__}: {e}")
+      log(self._label, f"episode dropped after {steps[0]} steps: {type(e).__name__}: {e}")
       self._new_adder()
-      counts = self._counter.increment(env_steps=steps, dropped_episodes=1)
+      counts = self._counter.increment(env_steps=steps[0], dropped_episodes=1)
       return dict(counts, episode_return=float("nan"), dropped=True)
-    if not ts.last():  # stopped mid-episode
+    if not episode.finished:  # stopped mid-episode
       return {}
-    counts = self._counter.increment(env_steps=steps, episodes=1)
+    counts = self._counter.increment(env_steps=episode.steps, episodes=1)
     row = {"env_steps": int(counts["env_steps"]), "episodes": int(counts["episodes"]),
-           "episode_return": episode_return,
-           "steps_per_second": steps / max(time.time() - start, 1e-9),
+           "episode_return": episode.episode_return,
+           "steps_per_second": episode.steps / max(time.time() - start, 1e-9),
            **self._source.percentiles_ms()}
     self._logger.write(row)
     return row
@@ -361,7 +364,7 @@ class EvaluatorNode:
   def evaluate(self, counts: dict) -> dict:
     self._actor.update(wait=True)
     try:
-      mean, std = evaluate(self._environment, self._actor, self._config.eval_episodes)
+      mean, std = loops.evaluate(self._environment, self._actor, self._config.eval_episodes)
     except EPISODE_ERRORS as e:
       log("evaluator", f"evaluation dropped: {type(e).__name__}: {e}")
       return {}

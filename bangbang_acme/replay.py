@@ -42,6 +42,19 @@ def make_adder(client: reverb.Client, sequence_length: int, config: ReplayConfig
                               max_in_flight_items=config.max_in_flight_items)
 
 
+def close_adder(adder, timeout_ms: int = 10_000):
+  """Flushes and closes the adder's trajectory writer now, as Acme's adder does when it is
+  garbage-collected. A Reverb server stopped while a writer's stream is open waits ~2.5 s for
+  it; stopped after this, it stops at once."""
+  writer = adder._ReverbAdder__writer  # Acme keeps it private; None until the first add
+  if writer is not None:
+    try:
+      writer.flush(0, timeout_ms=timeout_ms)
+    finally:
+      writer.close()
+      adder._ReverbAdder__writer = None
+
+
 def _to_batch(sample) -> SequenceBatch:
   step = sample.data
   return SequenceBatch(observation=step.observation, action=step.action, reward=step.reward,
@@ -75,6 +88,11 @@ class BatchIterator:
       raise RuntimeError(
           f"the replay dataset ended: table {TABLE!r} gave no samples before Reverb's timeout, "
           "or the replay server stopped. Check that actors are inserting.") from None
+
+  def close(self):
+    """Drops the dataset, cancelling its sampling streams: a server stopped after this shuts
+    down at once instead of waiting out gRPC's grace period for them."""
+    self._numpy = None
 
   def __next__(self) -> SequenceBatch:
     if self._stack == 1:

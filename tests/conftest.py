@@ -40,3 +40,26 @@ def tmpfs(tmp_path):
   yield mount
   for path in mounted:
     subprocess.run(["umount", "-l", str(path)], check=False)
+
+
+@pytest.fixture
+def interrupted():
+  """`interrupted(command, csv_path, rows)`: starts `command`, sends SIGINT once `csv_path`
+  has `rows` data rows, and returns (returncode, stdout, stderr)."""
+  import os
+  import signal
+  import subprocess
+  import time
+
+  def run(command, csv_path, rows, timeout=240):
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.time() + timeout
+    while not (os.path.exists(csv_path) and len(open(csv_path).readlines()) > rows):
+      assert process.poll() is None and time.time() < deadline, process.communicate()
+      time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    return process.returncode, stdout, stderr
+
+  return run

@@ -55,7 +55,7 @@ def test_resume_takes_the_saved_config_and_refuses_changes(tmp_path):
   # A change of the experiment lists each difference.
   with pytest.raises(ValueError) as error:
     cli.resumed_config(str(tmp_path), "configs/cartpole_swingup.toml")
-  assert "mpo.batch_size: 16 -> 128" in str(error.value) and "seed: 3 -> 0" in str(error.value)
+  assert "mpo.batch_size: 16 -> 64" in str(error.value) and "seed: 3 -> 0" in str(error.value)
   with pytest.raises(ValueError, match="policy: 'bang_bang' -> 'gaussian'"):
     cli.resumed_config(str(tmp_path), fields={"policy": "gaussian"})
   (tmp_path / "config.json").write_text("{broken")

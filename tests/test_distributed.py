@@ -17,7 +17,7 @@ import time
 import psutil
 import pytest
 
-from bangbang_acme import checkpoint
+from bangbang_acme import checkpoint, runs
 
 LAUNCH = [sys.executable, "launch/run_distributed.py", "--config", "configs/smoke.toml",
           "--num_actors", "2"]
@@ -127,8 +127,22 @@ def test_step_limited_run_with_two_actors(tmp_path, start):
   assert exit_codes(run_dir) == dict.fromkeys(pids, 0), stderr[-3000:]
   assert "final checkpoints written: learner step" in stderr and "NOT written" not in stderr
   assert "Waiting for workers" not in stdout + stderr and "Logs are being" not in stdout
-  assert glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz"))
   assert glob.glob(os.path.join(run_dir, "replay", "*", "DONE"))
+  # One checkpoint schema: the single-process runner continues the program's run.
+  saved = checkpoint.latest(os.path.join(run_dir, "checkpoints"))
+  assert saved.meta["runner"] == "distributed" and saved.meta["counts"]["env_steps"] == \
+      final["env_steps"] and runs.is_complete(run_dir)
+  target = final["env_steps"] + 1000
+  local = subprocess.run([sys.executable, "launch/run_local.py", "--run_dir", run_dir,
+                          "--resume", "--num_env_steps", str(target)],
+                         capture_output=True, text=True, timeout=300)
+  assert local.returncode == 0, local.stderr[-3000:]
+  assert f"at {final['env_steps']} env steps" in local.stderr
+  assert f"done: {target} env steps" in local.stdout
+  resumed = checkpoint.latest(os.path.join(run_dir, "checkpoints"))
+  assert resumed.meta["runner"] == "local" and resumed.meta["counts"]["env_steps"] == target
+  assert resumed.meta["learner_steps"] > saved.meta["learner_steps"]
+  assert counts(run_dir)["env_steps"] == target  # what bangbang-launch --resume counts from
 
 
 def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):

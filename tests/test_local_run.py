@@ -5,10 +5,8 @@ import glob
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -48,6 +46,7 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
                       ("evaluator", "evaluator/return_mean")):
     assert tag in tensorboard_tags(os.path.join(run_dir, "logs", "tensorboard", source))
   first, = glob.glob(os.path.join(run_dir, "checkpoints", "ckpt-*.npz"))
+  at_2000 = first
   saved = checkpoint.load(first)
   assert saved.meta["counts"]["env_steps"] == 2000
   assert steps[-1] == saved.meta["counts"]["learner_steps"]  # flushed before the checkpoint
@@ -80,12 +79,13 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
     checkpoint.load(first)
   # Resuming skips it (saying so) for the newest good one, which stays as it was.
-  good = os.path.join(run_dir, "checkpoints", "ckpt-000000002000.npz")
+  good = at_2000
   before = open(good, "rb").read()
   out = run("--run_dir", run_dir, "--resume", "--num_env_steps", "3000")
-  assert "corrupt" in out.stderr and "ckpt-000000002000.npz at 2000 env steps" in out.stderr
+  assert "corrupt" in out.stderr and f"{os.path.basename(good)} at 2000 env steps" in out.stderr
   assert open(good, "rb").read() == before
-  assert checkpoint.load(first).meta["counts"]["env_steps"] == 3000  # rewritten whole by that run
+  # That run's own checkpoint (named by learner step) is the newest that loads.
+  assert checkpoint.latest(os.path.dirname(good)).meta["counts"]["env_steps"] == 3000
   # A corrupt replay checkpoint is an error that says what to do.
   tables, = glob.glob(os.path.join(run_dir, "replay", "*", "tables.tfrecord"))
   with open(tables, "r+b") as f:
@@ -110,19 +110,13 @@ def tensorboard_tags(logdir):
   return set(events.Tags()["tensors"]) | set(events.Tags()["scalars"])
 
 
-def test_ctrl_c_stops_cleanly(tmp_path):
+def test_ctrl_c_stops_cleanly(tmp_path, interrupted):
   """SIGINT mid-run: exit code 0, no traceback, the final checkpoint and logs written."""
   run_dir = str(tmp_path / "run")
-  process = subprocess.Popen(LAUNCH + ["--run_dir", run_dir, "--num_env_steps", "100000"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
   actor_log = os.path.join(run_dir, "logs", "actor.csv")
-  deadline = time.time() + 240
-  while not (os.path.exists(actor_log) and len(rows(actor_log)) >= 2):
-    assert process.poll() is None and time.time() < deadline, process.communicate()
-    time.sleep(0.5)
-  process.send_signal(signal.SIGINT)
-  stdout, stderr = process.communicate(timeout=60)
-  assert process.returncode == 0, stderr[-3000:]
+  code, stdout, stderr = interrupted(LAUNCH + ["--run_dir", run_dir, "--num_env_steps", "100000"],
+                                     actor_log, rows=2)
+  assert code == 0, stderr[-3000:]
   assert "SIGINT: stopping" in stderr and "Traceback" not in stderr
   steps = int(re.search(r"done: (\d+) env steps", stdout).group(1))
   assert 2000 <= steps < 100000

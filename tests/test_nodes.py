@@ -12,7 +12,7 @@ import pytest
 import reverb
 from dm_control.rl.control import PhysicsError
 
-from bangbang_acme import builder, checkpoint, nodes
+from bangbang_acme import builder, checkpoint, nodes, runs
 from bangbang_acme.environments.wrappers import Wrapper
 from bangbang_acme.experiment import load_config
 
@@ -75,6 +75,10 @@ def test_counter_saves_and_restores(tmp_path):
   restored = nodes.CounterNode(str(tmp_path), threading.Event(), resume=True)
   assert restored.get_counts() == {"env_steps": 15, "episodes": 1}
   assert nodes.CounterNode(str(tmp_path), threading.Event()).get_counts() == {}  # fresh run
+  # What the single-process runner writes is what the counter node restores.
+  runs.write_counter(str(tmp_path), {"env_steps": 1234, "episodes": 3, "learner_steps": 50})
+  assert nodes.CounterNode(str(tmp_path), threading.Event(), resume=True).get_counts() == {
+      "env_steps": 1234, "episodes": 3, "learner_steps": 50}
   (tmp_path / nodes.COUNTER_FILE).write_text("{not json")
   with pytest.raises(checkpoint.CheckpointError, match="corrupt"):
     nodes.CounterNode(str(tmp_path), threading.Event(), resume=True)
@@ -132,6 +136,10 @@ def test_learner_steps_saves_restores_and_reports_starvation(setup):
                   jax.tree_util.tree_leaves(restored._learner.state)):
     np.testing.assert_array_equal(a, b)  # parameters, optimiser and dual states, step
   assert int(restored._learner.state.steps) == 3
+  # The schema both runners write: the program's counts with the learner's own step.
+  meta = checkpoint.load(path).meta
+  assert meta["runner"] == "distributed" and meta["counts"]["learner_steps"] == 3
+  assert meta["counts"]["env_steps"] == counter.get_counts()["env_steps"] > 0
 
 
 def test_evaluator_is_paced_and_ends_the_program_at_the_limit(setup):

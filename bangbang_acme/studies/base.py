@@ -1,0 +1,229 @@
+"""What every study shares: the runs it needs, training the missing ones, and writing figures and
+tables.
+
+A study names its runs as `RunSpec`s (task x head x seed x variant). Runs live in
+`<out>/runs/<key>/`, shared between studies: the `histograms` and `disturbances` studies analyse
+the runs that `heads` trained. A run that is complete is reused; one that was interrupted is
+resumed; one with a shorter budget is continued to the new one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Optional, Sequence
+
+import numpy as np
+
+from bangbang_acme import runs
+from bangbang_acme.experiment import ExperimentConfig, load_config
+from bangbang_acme.run_dir import atomic_write
+
+HEADS = ("gaussian", "bang_bang", "bang_off_bang")
+HEAD_LABELS = {"gaussian": "Gaussian", "bang_bang": "Bang-Bang", "bang_off_bang": "Bang-Off-Bang"}
+HEAD_COLORS = {"gaussian": "tab:blue", "bang_bang": "tab:red", "bang_off_bang": "tab:green"}
+CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
+    os.path.abspath(__file__)))), "configs")
+# --smoke: tiny networks, action repeat 4 and one 250-step episode of training per run.
+SMOKE = ["network.policy_layer_sizes=[16,16]", "network.critic_layer_sizes=[16,16]",
+         "mpo.batch_size=8", "mpo.num_bootstrap_samples=4", "mpo.num_samples=4",
+         "replay.min_replay_size=50", "replay.samples_per_insert=4.0", "eval_episodes=1",
+         "environment.action_repeat=4"]
+SMOKE_STEPS = 250
+
+
+class StudyInterrupted(RuntimeError):
+  pass
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+  task: str
+  head: str
+  seed: int
+  variant: str = "base"          # a short label; runs of different variants are different runs
+  overrides: tuple = ()          # config overrides ('environment.action_penalty=0.5', ...)
+
+  @property
+  def key(self) -> str:
+    return (f"{self.task.replace(':', '_')}-{self.head.replace(':', '')}-{self.variant}"
+            f"-s{self.seed}")
+
+
+@dataclasses.dataclass
+class Options:
+  out: str = "studies"
+  smoke: bool = False
+  seeds: Optional[Sequence[int]] = None
+  tasks: Optional[Sequence[str]] = None
+  heads: Optional[Sequence[str]] = None
+  num_env_steps: Optional[int] = None
+  runner: str = "local"
+  parallel: int = 1
+  num_actors: int = 2
+  episodes: Optional[int] = None   # evaluation episodes per run in the analyses
+
+  def pick(self, name: str, default):
+    value = getattr(self, name)
+    return tuple(value) if value else tuple(default)
+
+  def budget(self, task: str, default: int) -> int:
+    if self.num_env_steps:
+      return self.num_env_steps
+    return SMOKE_STEPS if self.smoke else default
+
+
+def run_config(spec: RunSpec, options: Options, num_env_steps: int) -> ExperimentConfig:
+  """The task's config file (if there is one), the spec's head, seed and overrides; in smoke
+  mode tiny networks and budgets."""
+  path = os.path.join(CONFIGS, spec.task.replace(":", "_") + ".toml")
+  overrides = list(spec.overrides) + (SMOKE if options.smoke else [])
+  eval_every = max(1, num_env_steps // 10) if not options.smoke else num_env_steps
+  return load_config(path if os.path.exists(path) else None, overrides, task=spec.task,
+                     policy=spec.head, seed=spec.seed, num_env_steps=num_env_steps,
+                     eval_every=eval_every)
+
+
+def run_dir(options: Options, spec: RunSpec) -> str:
+  return os.path.join(options.out, "runs", spec.key)
+
+
+def _command(options: Options, config: ExperimentConfig, directory: str, resume: bool) -> list:
+  entry = "main" if options.runner == "local" else "main_distributed"
+  command = [sys.executable, "-c",
+             f"import sys; from bangbang_acme import cli; sys.exit(cli.{entry}(sys.argv[1:]))",
+             "--run_dir", directory]
+  if options.runner == "distributed":
+    command += ["--num_actors", str(options.num_actors)]
+  if resume:
+    return command + ["--resume", "--num_env_steps", str(config.num_env_steps),
+                      "--eval_every", str(config.eval_every)]
+  spec_file = os.path.join(options.out, "runs", ".configs", os.path.basename(directory) + ".json")
+  atomic_write(spec_file, json.dumps(config.to_dict()))
+  return command + ["--config", spec_file]
+
+
+def train(specs_and_budgets, options: Options, log=print):
+  """Trains every run that is not complete: in this process one after another (single-process
+  runner, --parallel 1), else as child processes, --parallel at a time."""
+  todo = []
+  for spec, budget in specs_and_budgets:
+    directory = run_dir(options, spec)
+    if runs.is_complete(directory, budget):
+      continue
+    todo.append((spec, run_config(spec, options, budget), directory))
+  if not todo:
+    return
+  log(f"training {len(todo)} run(s) with the {options.runner} runner "
+      f"({options.parallel} at a time) into {os.path.join(options.out, 'runs')}")
+  if options.runner == "local" and options.parallel == 1:
+    from bangbang_acme import local
+    for index, (spec, config, directory) in enumerate(todo):
+      resume = os.path.exists(os.path.join(directory, "config.json"))
+      log(f"[{index + 1}/{len(todo)}] {spec.key}: {config.num_env_steps} env steps"
+          + (" (resuming)" if resume else ""))
+      result = local.run(config, directory, resume=resume, quiet=True, tensorboard=False)
+      if result["stopped_early"]:
+        raise StudyInterrupted("stopped; run the same command again to continue where it "
+                               "stopped")
+      log(f"    return {result['eval_return_mean']:.1f} after {result['wall_seconds']:.0f} s")
+    return
+  _train_in_processes(todo, options, log)
+
+
+def _train_in_processes(todo, options: Options, log):
+  running, failed = [], []
+  pending = list(todo)
+  try:
+    while pending or running:
+      while pending and len(running) < options.parallel:
+        spec, config, directory = pending.pop(0)
+        resume = os.path.exists(os.path.join(directory, "config.json"))
+        os.makedirs(os.path.dirname(directory), exist_ok=True)
+        log_path = directory + ".log"
+        out = open(log_path, "a")
+        process = subprocess.Popen(_command(options, config, directory, resume), stdout=out,
+                                   stderr=subprocess.STDOUT)
+        log(f"started {spec.key} (log {log_path})")
+        running.append((spec, process, out, log_path, time.time()))
+      time.sleep(1.0)
+      for item in list(running):
+        spec, process, out, log_path, started = item
+        if process.poll() is None:
+          continue
+        running.remove(item)
+        out.close()
+        if process.returncode == 0:
+          log(f"finished {spec.key} in {time.time() - started:.0f} s")
+        else:
+          failed.append(f"{spec.key} exited with code {process.returncode}; see {log_path}")
+  except KeyboardInterrupt:
+    for _, process, _, _, _ in running:  # they got the Ctrl-C too: let them checkpoint
+      process.wait()
+    raise StudyInterrupted("stopped; run the same command again to continue where it stopped")
+  if failed:
+    raise RuntimeError("runs failed:\n  " + "\n  ".join(failed))
+
+
+# ----------------------------------------------------------------------------- analysis helpers
+
+def curves(directories: Sequence[str]):
+  """(env_steps, returns [seeds, evaluations]) of the evaluator logs, on the shortest run's
+  evaluation steps."""
+  logs = [runs.read_log(d) for d in directories]
+  logs = [log for log in logs if log]
+  if not logs:
+    return np.zeros(0), np.zeros((0, 0))
+  length = min(len(log["env_steps"]) for log in logs)
+  steps = logs[0]["env_steps"][:length]
+  return steps, np.stack([log["return_mean"][:length] for log in logs])
+
+
+def mean_std(values) -> str:
+  values = np.asarray(values, np.float64)
+  if values.size == 0:
+    return "–"
+  return f"{np.mean(values):.1f} ± {np.std(values):.1f}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence]) -> str:
+  lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+  lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+  return "\n".join(lines) + "\n"
+
+
+def write_outputs(directory: str, name: str, figures: dict, table: str, results: dict,
+                  preamble: str = ""):
+  """Figures (name -> matplotlib figure) as PNGs, the table as `table.md`, the numbers as
+  `results.json`; all written atomically."""
+  import io
+  import matplotlib.pyplot as plt
+  os.makedirs(directory, exist_ok=True)
+  for figure_name, figure in figures.items():
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    plt.close(figure)
+    atomic_write(os.path.join(directory, f"{figure_name}.png"), buffer.getvalue(), mode="wb")
+  atomic_write(os.path.join(directory, "table.md"), f"# Study `{name}`\n\n{preamble}\n{table}")
+  atomic_write(os.path.join(directory, "results.json"),
+               json.dumps(results, indent=2, sort_keys=True, default=float))
+
+
+def pyplot():
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  return plt
+
+
+def budget_line(specs_and_budgets, options: Options) -> str:
+  budgets = sorted({(s.task, b) for s, b in specs_and_budgets})
+  seeds = sorted({s.seed for s, _ in specs_and_budgets})
+  runner = f"{options.runner} runner" + (
+      f", {options.num_actors} actors" if options.runner == "distributed" else "")
+  return (f"Budgets: {', '.join(f'{t} {b:,} env steps' for t, b in budgets)}; seeds "
+          f"{', '.join(map(str, seeds))}; {runner}" + ("; SMOKE (tiny networks, not results)"
+                                                       if options.smoke else "") + ".\n")

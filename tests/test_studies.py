@@ -1,0 +1,189 @@
+"""Every study's smoke mode through the real command (`launch/run_study.py`, real MuJoCo, a real
+in-process Reverb server), sharing one output folder the way studies share runs: `heads` trains,
+`histograms` and `disturbances` analyse its runs. Then the run API and the video on those runs,
+and an interrupted study that continues."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bangbang_acme import checkpoint, runs
+from bangbang_acme.studies import base, learning_curves
+
+STUDY = [sys.executable, "launch/run_study.py"]
+SMOKE = ["--smoke", "--tasks", "cartpole:swingup"]
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory):
+  return str(tmp_path_factory.mktemp("studies"))
+
+
+def study(*args, check=True, timeout=300):
+  result = subprocess.run(STUDY + list(args), capture_output=True, text=True, timeout=timeout)
+  if check and result.returncode != 0:
+    raise AssertionError(f"exit {result.returncode}\n{result.stdout}\n{result.stderr[-3000:]}")
+  return result
+
+
+def outputs(out, name):
+  directory = os.path.join(out, name)
+  with open(os.path.join(directory, "results.json")) as f:
+    results = json.load(f)
+  with open(os.path.join(directory, "table.md")) as f:
+    table = f.read()
+  return directory, results, table
+
+
+def assert_png(path):
+  import matplotlib.image
+  image = matplotlib.image.imread(path)
+  assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 300
+  assert image[..., :3].std() > 0.05  # not a blank canvas
+
+
+def test_heads_smoke(out):
+  result = study("heads", *SMOKE, "--out", out)
+  directory, results, table = outputs(out, "heads")
+  assert_png(os.path.join(directory, "heads.png"))
+  assert sorted(results) == [f"cartpole:swingup/{h}" for h in
+                             ("bang_bang", "bang_off_bang", "gaussian")]
+  for head in base.HEADS:
+    spec = base.RunSpec("cartpole:swingup", head, 0)
+    log = runs.read_log(os.path.join(out, "runs", spec.key))
+    assert results[f"cartpole:swingup/{head}"]["final"] == [log["return_mean"][-1]]
+    assert runs.is_complete(os.path.join(out, "runs", spec.key))
+  assert "SMOKE" in table and "| cartpole:swingup | Bang-Bang | 1 |" in table
+  assert "training 3 run(s)" in result.stdout
+  # A second time nothing trains: the complete runs are reused.
+  again = study("heads", *SMOKE, "--out", out)
+  assert "training" not in again.stdout and "analysing 3 run(s)" in again.stdout
+
+
+def test_histograms_smoke(out):
+  study("histograms", *SMOKE, "--out", out)
+  directory, results, table = outputs(out, "histograms")
+  assert_png(os.path.join(directory, "histograms.png"))
+  for head in base.HEADS:
+    entry = results[base.RunSpec("cartpole:swingup", head, 0).key]
+    counts = np.asarray(entry["counts"])
+    assert len(counts) == 11 and counts.sum() == entry["steps"] * entry["action_dims"] == 1000
+    # |a| > 0.9 lies inside the outermost bins ([-1, -0.82) and (0.82, 1]).
+    assert entry["saturated"] <= (counts[0] + counts[-1]) / counts.sum() + 1e-9
+  bang_bang = np.asarray(results[base.RunSpec("cartpole:swingup", "bang_bang", 0).key]["counts"])
+  assert bang_bang[1:-1].sum() == 0  # the greedy Bernoulli policy only ever picks ±1
+  assert "share \\|a\\| > 0.9" in table
+
+
+def test_disturbances_smoke(out):
+  study("disturbances", *SMOKE, "--out", out, "--episodes", "2")
+  directory, results, table = outputs(out, "disturbances")
+  assert_png(os.path.join(directory, "disturbances.png"))
+  names = ["none", "control frequency", "noise", "delay", "stuck", "dropped"]
+  for head in base.HEADS:
+    entry = results[base.RunSpec("cartpole:swingup", head, 0).key]
+    assert sorted(entry["returns"]) == sorted(names)
+    assert all(len(r) == 2 for r in entry["returns"].values())
+    # The undisturbed evaluation repeats the baseline's seeds: its relative return is exactly 1.
+    assert results[f"cartpole:swingup/{head}/relative"]["none"] == [1.0]
+  assert "| cartpole:swingup | Gaussian | 1.00 ± 0.00 |" in table
+
+
+def test_penalties_smoke(out):
+  study("penalties", *SMOKE, "--heads", "bang_bang", "--out", out)
+  directory, results, table = outputs(out, "penalties")
+  assert_png(os.path.join(directory, "penalties.png"))
+  with open(os.path.join(directory, "rollouts.json")) as f:
+    rollouts = json.load(f)
+  # Bang-bang's |a| = 1 always: the quadratic penalty is 0.5 per physics step, 250 agent steps
+  # x action repeat 4 per episode.
+  quadratic = rollouts[base.RunSpec("cartpole:swingup", "bang_bang", 0, "pen-quadratic").key]
+  assert quadratic["saturated"] == 1.0
+  assert np.allclose(np.subtract(quadratic["nominal"], quadratic["penalised"]), 0.5 * 1000)
+  plain = rollouts[base.RunSpec("cartpole:swingup", "bang_bang", 0).key]
+  assert plain["nominal"] == plain["penalised"]
+  assert {"cartpole:swingup none/bang_bang", "cartpole:swingup both/bang_bang"} <= set(results)
+
+
+def test_penalty_bookkeeping_matches_the_wrappers():
+  from bangbang_acme.environments import EnvironmentOptions, make_environment
+  options = EnvironmentOptions(action_penalty=0.5, action_difference_penalty=0.3)
+  penalised = make_environment("cartpole:swingup", seed=3, options=options)
+  nominal = make_environment("cartpole:swingup", seed=3)
+  penalised.reset(), nominal.reset()
+  actions = np.random.default_rng(0).uniform(-1.5, 1.5, (40, 1))
+  loss = sum(nominal.step(a).reward - penalised.step(a).reward for a in actions)
+  assert loss == pytest.approx(learning_curves.penalty(options, actions))
+
+
+def test_sparse_smoke(out):
+  study("sparse", *SMOKE, "--heads", "bang_bang", "--out", out)
+  directory, results, table = outputs(out, "sparse")
+  assert_png(os.path.join(directory, "sparse.png"))
+  assert set(results) == {"cartpole dense/bang_bang", "cartpole sparse/bang_bang",
+                          "cartpole sparse + cost/bang_bang"}
+  sparse_run = os.path.join(out, "runs", base.RunSpec("cartpole:swingup_sparse", "bang_bang",
+                                                      0).key)
+  assert runs.read_config(sparse_run).task == "cartpole:swingup_sparse"
+  assert min(results["cartpole sparse/bang_bang"]["final"]) >= 0  # sparse rewards are in [0, 1]
+
+
+def test_run_api_reproduces_the_final_evaluation(out):
+  """load_run + policy + rollout on a run the single-process runner made: the greedy rollout on
+  the evaluator's seed is the run's own (single) evaluation, to the last digit."""
+  for head in base.HEADS:
+    directory = os.path.join(out, "runs", base.RunSpec("cartpole:swingup", head, 0).key)
+    run = runs.load_run(directory)
+    assert run.config.policy == head and run.counts["env_steps"] == 250
+    trajectory, = runs.rollout(run.make_environment(), runs.policy(run), 1)
+    assert trajectory.observations.shape == (251, 5) and trajectory.actions.shape == (250, 1)
+    assert trajectory.rewards.shape == (250,) and trajectory.finished
+    assert trajectory.episode_return == pytest.approx(runs.read_log(directory)["return_mean"][-1],
+                                                      rel=1e-6)
+  with pytest.raises(FileNotFoundError, match="not a run directory"):
+    runs.load_run(out)
+
+
+def test_video(out):
+  from PIL import Image
+  directory = os.path.join(out, "runs", base.RunSpec("cartpole:swingup", "bang_bang", 0).key)
+  gif = os.path.join(out, "bb.gif")
+  result = subprocess.run([sys.executable, "-m", "bangbang_acme.video", directory, "--out", gif,
+                           "--every", "50"], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, MUJOCO_GL="egl"))
+  assert result.returncode == 0, result.stderr[-2000:]
+  image = Image.open(gif)
+  assert image.size == (320, 240) and image.n_frames == 5  # 250 steps, every 50th
+  assert "return" in result.stdout
+  missing = subprocess.run([sys.executable, "-m", "bangbang_acme.video", out], text=True,
+                           capture_output=True, timeout=120)
+  assert missing.returncode == 2 and "not a run directory" in missing.stderr
+
+
+def test_interrupted_study_continues(out, interrupted):
+  """Ctrl-C during training: exit 130 and the run's checkpoint; the same command again resumes
+  that run (it does not start over) and finishes the study."""
+  args = ["heads", "--smoke", "--tasks", "cartpole:swingup", "--heads", "gaussian", "--seeds", "7",
+          "--num_env_steps", "1500", "--out", out]
+  directory = os.path.join(out, "runs", base.RunSpec("cartpole:swingup", "gaussian", 7).key)
+  code, stdout, stderr = interrupted(STUDY + args, os.path.join(directory, "logs", "actor.csv"),
+                                     rows=2)
+  assert code == 130, stderr[-3000:]
+  assert "run the same command again" in stderr and "Traceback" not in stderr
+  stopped = checkpoint.latest(os.path.join(directory, "checkpoints")).meta["counts"]["env_steps"]
+  assert 500 <= stopped < 1500
+  again = study(*args)
+  assert "(resuming)" in again.stdout
+  assert runs.is_complete(directory)
+
+
+def test_bad_input_is_a_clear_error(out):
+  for args, message in ((["nope"], "unknown study 'nope'"),
+                        (["heads", "--tasks", "cartpole:flip"], "unknown task"),
+                        (["heads", "--heads", "bang"], "unknown policy head")):
+    result = study(*args, "--smoke", "--out", out, check=False)
+    assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
