@@ -28,17 +28,11 @@ import time
 
 import numpy as np
 
+from bangbang_acme import runs
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUNNERS = {"distributed": "launch/run_distributed.py", "local": "launch/run_local.py"}
 RESULT = "bench-result.json"  # in each run directory, once the run has finished
-
-
-def read_csv(path: str) -> list:
-  try:
-    with open(path, newline="") as f:
-      return list(csv.DictReader(f))
-  except OSError:
-    return []
 
 
 def train(args, head: str, seed: int, run_dir: str) -> dict:
@@ -67,11 +61,13 @@ def train(args, head: str, seed: int, run_dir: str) -> dict:
   wall = time.time() - start
   if code != 0:
     raise SystemExit(f"the run {run_dir} failed (exit {code}); see {run_dir}.log")
-  evaluations = [{"env_steps": int(r["env_steps"]), "seconds": float(r["time"]) - start,
-                  "return": float(r["return_mean"])}
-                 for r in read_csv(os.path.join(run_dir, "logs", "evaluator.csv"))]
-  learner = read_csv(os.path.join(run_dir, "logs", "learner.csv"))
-  learner_steps = int(learner[-1]["learner_steps"]) if learner else 0
+  evaluator = runs.read_log(run_dir, "evaluator")
+  evaluations = [{"env_steps": int(steps), "seconds": float(when) - start, "return": float(ret)}
+                 for steps, when, ret in zip(evaluator.get("env_steps", ()),
+                                             evaluator.get("time", ()),
+                                             evaluator.get("return_mean", ()))]
+  learner = runs.read_log(run_dir, "learner")
+  learner_steps = int(learner["learner_steps"][-1]) if learner else 0
   env_steps = max([e["env_steps"] for e in evaluations], default=0)
   result = {"head": head, "seed": seed, "wall_seconds": wall, "env_steps": env_steps,
             "learner_steps": learner_steps, "sgd_steps_per_second": learner_steps / wall,

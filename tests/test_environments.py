@@ -81,6 +81,13 @@ def test_quadratic_action_penalty():
   _, penalised = rollout(make_environment("walker:walk", seed=0, action_penalty=0.5), actions)
   _, plain = rollout(make_environment("walker:walk", seed=0), actions)
   np.testing.assert_allclose(penalised, plain - 0.5 * (actions ** 2).sum(1) / 6, rtol=1e-5)
+  # Power 1: the absolute-value (minimum-fuel) cost, on the clipped action.
+  _, absolute = rollout(make_environment("walker:walk", seed=0, action_penalty=0.2,
+                                         action_penalty_power=1), actions)
+  np.testing.assert_allclose(absolute, plain - 0.2 * np.abs(np.clip(actions, -1, 1)).sum(1) / 6,
+                             rtol=1e-5, atol=1e-6)
+  with pytest.raises(ValueError, match="action_penalty_power"):
+    make_environment("walker:walk", seed=0, action_penalty_power=3)
 
 
 def test_action_difference_penalty_appends_previous_action():

@@ -131,6 +131,19 @@ def test_sparse_smoke(out):
   assert min(results["cartpole sparse/bang_bang"]["final"]) >= 0  # sparse rewards are in [0, 1]
 
 
+def test_pendulum_smoke(out):
+  study("pendulum", "--smoke", "--heads", "bang_bang", "--out", out)
+  directory, results, table = outputs(out, "pendulum")
+  assert_png(os.path.join(directory, "pendulum.png"))
+  for cost in ("MS", "MF", "ME"):
+    assert results[cost]["residual"] < results["tolerance"]
+    assert results[cost]["shares"]["bang_bang"]["extreme"] == 1.0  # greedy Bernoulli: ±1 only
+    assert len(results[cost]["final"]["bang_bang"]) == 1
+  assert results["MS"]["shares"]["VI"]["extreme"] > 0.95
+  assert results["MF"]["shares"]["VI"]["zero"] > 0.15
+  assert "| ME | value iteration |" in table
+
+
 def test_run_api_reproduces_the_final_evaluation(out):
   """load_run + policy + rollout on a run the single-process runner made: the greedy rollout on
   the evaluator's seed is the run's own (single) evaluation, to the last digit."""

@@ -29,8 +29,10 @@ class EnvironmentOptions:
   # Threshold the reward: clip(r - threshold, 0, 1 - threshold) / (1 - threshold).
   sparse_reward: bool = False
   sparse_threshold: float = 0.5
-  # Quadratic action cost r - c * sum(a^2) / |A| (paper: c = 0.5); 0 disables it.
+  # Action cost r - c * sum(|a|^p) / |A| with p = action_penalty_power: 2 is the paper's
+  # quadratic (ME) cost (c = 0.5), 1 the absolute-value (MF) one; c = 0 disables it.
   action_penalty: float = 0.0
+  action_penalty_power: int = 2
   # Action-difference cost r - c * sum((a - a_prev)^2) / |A|; > 0 also appends a_prev to the
   # observation.
   action_difference_penalty: float = 0.0
@@ -45,6 +47,9 @@ class EnvironmentOptions:
   def __post_init__(self):
     if int(self.action_repeat) != self.action_repeat or self.action_repeat < 1:
       raise ValueError(f"action_repeat must be an integer >= 1, got {self.action_repeat!r}")
+    if self.action_penalty_power not in (1, 2):
+      raise ValueError(f"action_penalty_power must be 1 (|a|) or 2 (a^2), got "
+                       f"{self.action_penalty_power!r}")
     for name in ("action_penalty", "action_difference_penalty", "observation_noise",
                  "observation_delay"):
       if getattr(self, name) < 0:
@@ -105,7 +110,8 @@ def make_environment(task: str, *, seed: int,
   if options.sparse_reward:
     env = wrappers.SparseReward(env, options.sparse_threshold)
   if options.action_penalty > 0:
-    env = wrappers.QuadraticActionPenalty(env, options.action_penalty)
+    env = wrappers.QuadraticActionPenalty(env, options.action_penalty,
+                                          int(options.action_penalty_power))
   if options.action_repeat > 1:
     env = wrappers.ActionRepeat(env, int(options.action_repeat))
   # Disturbances at the agent's rate.

@@ -165,16 +165,20 @@ class SparseReward(Wrapper):
 
 
 class QuadraticActionPenalty(Wrapper):
-  """r - scale * sum(a**2) / |A| on canonical actions in [-1, 1] (the paper's ME cost, scale 0.5)."""
+  """r - scale * sum(|a|**power) / |A| on canonical actions in [-1, 1]: power 2 is the paper's
+  minimum-energy (ME) cost (scale 0.5), power 1 its minimum-fuel (MF) cost."""
 
-  def __init__(self, environment, scale: float = 0.5):
+  def __init__(self, environment, scale: float = 0.5, power: int = 2):
     super().__init__(environment)
+    if power not in (1, 2):
+      raise ValueError(f"action penalty power must be 1 (|a|) or 2 (a^2), got {power!r}")
     self._scale = scale
+    self._power = power
 
   def step(self, action):
     timestep = self._environment.step(action)
-    a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-    return timestep._replace(reward=timestep.reward - self._scale * float(np.mean(a * a)))
+    a = np.abs(np.clip(np.asarray(action, np.float64), -1.0, 1.0)) ** self._power
+    return timestep._replace(reward=timestep.reward - self._scale * float(np.mean(a)))
 
 
 class ActionDifferencePenalty(Wrapper):

@@ -12,11 +12,11 @@ import os
 import sys
 import time
 
-from bangbang_acme.studies import base, behaviour, learning_curves
+from bangbang_acme.studies import base, behaviour, learning_curves, optimal_control
 
 STUDIES = {study.name: study for study in (
     learning_curves.Heads(), behaviour.Histograms(), behaviour.Disturbances(),
-    learning_curves.Penalties(), learning_curves.Sparse())}
+    learning_curves.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum())}
 
 
 def run_study(name: str, options: base.Options, log=print) -> str:

@@ -149,7 +149,8 @@ def penalty(options, actions: np.ndarray) -> float:
   `actions` ([T, |A|], one per agent step), so penalised return + this = nominal return.
   Exact for action_repeat 1 (the quadratic penalty acts per physics step, inside repeat)."""
   a = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-  total = options.action_penalty * float(np.sum(np.mean(a * a, axis=1))) * options.action_repeat
+  cost = np.abs(a) ** options.action_penalty_power
+  total = options.action_penalty * float(np.sum(np.mean(cost, axis=1))) * options.action_repeat
   if options.action_difference_penalty:
     previous = np.concatenate([np.zeros_like(a[:1]), a[:-1]])
     total += options.action_difference_penalty * float(np.sum(np.mean((a - previous) ** 2, 1)))
