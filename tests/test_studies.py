@@ -144,6 +144,33 @@ def test_pendulum_smoke(out):
   assert "| ME | value iteration |" in table
 
 
+def test_cloning_smoke(out):
+  study("cloning", *SMOKE, "--out", out)
+  directory, results, table = outputs(out, "cloning")
+  assert_png(os.path.join(directory, "cloning.png"))
+  teacher = base.RunSpec("cartpole:swingup", "gaussian", 0).key
+  for head in ("gaussian", "bang_bang"):
+    rows = results[f"{teacher}/{head}"]["rows"]
+    assert [r["labelled_steps"] for r in rows] == [250, 500]  # DAgger: the data aggregate
+    assert all(np.isfinite(r["loss"]) for r in rows)
+  assert "| cartpole:swingup | Bang-Bang | 1 |" in table
+  # Students are cached: a rerun analyses without cloning again.
+  again = study("cloning", *SMOKE, "--out", out)
+  assert "cloning cartpole" not in again.stdout
+
+
+def test_cloning_labels_are_the_nearest_atoms():
+  from bangbang_acme import cloning, networks as networks_lib
+  from bangbang_acme.networks import PolicyHead
+  teacher = np.asarray([[0.4, -0.2], [0.6, 0.9], [-2.0, 0.05]])
+  for head, expected in (("bang_off_bang", [[0, 0], [1, 1], [-1, 0]]),
+                         ("bang_bang", [[1, -1], [1, 1], [-1, 1]]),
+                         ("gaussian", [[0.4, -0.2], [0.6, 0.9], [-1.0, 0.05]])):
+    networks = networks_lib.make_networks(-np.ones(2), np.ones(2), 3, PolicyHead.parse(head),
+                                          policy_layer_sizes=(4,), critic_layer_sizes=(4,))
+    np.testing.assert_allclose(cloning.labels(teacher, networks), expected, rtol=1e-6)
+
+
 def test_run_api_reproduces_the_final_evaluation(out):
   """load_run + policy + rollout on a run the single-process runner made: the greedy rollout on
   the evaluator's seed is the run's own (single) evaluation, to the last digit."""
