@@ -237,3 +237,26 @@ def test_paper_tasks_load_and_step(task):
   ts = env.step(np.ones(env.action_spec().shape, np.float32))
   assert ts.observation.shape == env.observation_spec().shape
   assert np.isfinite(ts.reward)
+
+
+@pytest.mark.parametrize("domain,task", [("cartpole", "swingup"), ("walker", "walk")])
+def test_each_physics_perturbation_changes_the_compiled_model(domain, task):
+  from bangbang_acme.environments import perturbations
+  expected = {"pole_mass": "body_mass", "pole_length": "geom_size",
+              "slider_damping": "dof_damping", "torso_mass": "body_mass",
+              "thigh_length": "geom_size", "joint_damping": "dof_damping",
+              "friction": "geom_friction"}
+  for setting in perturbations.settings(domain):
+    nominal, perturbed = perturbations.nominal_and_perturbed(domain, task, setting)
+    assert expected[setting] in perturbations.differing_fields(nominal, perturbed), setting
+    # Through make_environment, the same push from the same state moves differently.
+    states = []
+    for options in ({}, {"physics": setting}):
+      env = make_environment(f"{domain}:{task}", seed=0, **options)
+      env.reset()
+      for _ in range(30):
+        ts = env.step(np.full(env.action_spec().shape, 0.7, np.float32))
+      states.append(ts.observation)
+    assert not np.allclose(*states), setting
+  with pytest.raises(ValueError, match="unknown physics perturbation"):
+    make_environment(f"{domain}:{task}", seed=0, physics="no_such_setting")

@@ -92,6 +92,17 @@ def test_disturbances_smoke(out):
   assert "| cartpole:swingup | Gaussian | 1.00 ± 0.00 |" in table
 
 
+def test_physics_smoke(out):
+  study("physics", *SMOKE, "--out", out, "--episodes", "1")
+  directory, results, table = outputs(out, "physics")
+  assert_png(os.path.join(directory, "physics.png"))
+  for head in base.HEADS:
+    relative = results[f"cartpole:swingup/{head}/relative"]
+    assert sorted(relative) == ["none", "pole_length", "pole_mass", "slider_damping"]
+    assert relative["none"] == [1.0]
+  assert "| task | head | none | pole_mass | pole_length | slider_damping |" in table
+
+
 def test_penalties_smoke(out):
   study("penalties", *SMOKE, "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "penalties")

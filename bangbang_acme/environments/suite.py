@@ -43,6 +43,8 @@ class EnvironmentOptions:
   stuck_duration: int = 5
   dropped_probability: float = 0.0
   dropped_duration: int = 5
+  # A perturbed physics model (environments/perturbations.py), e.g. 'pole_length'; '' = nominal.
+  physics: str = ""
 
   def __post_init__(self):
     if int(self.action_repeat) != self.action_repeat or self.action_repeat < 1:
@@ -103,6 +105,9 @@ def make_environment(task: str, *, seed: int,
   physics_seed, *disturbance_seeds = np.random.SeedSequence(seed).generate_state(5)
 
   env = suite.load(domain, name, task_kwargs={"random": int(physics_seed)})
+  if options.physics:
+    from bangbang_acme.environments import perturbations
+    perturbations.apply(env, domain, options.physics)
   env = wrappers.FiniteGuard(env, task)
   env = wrappers.CanonicalActions(env)
   env = wrappers.FlatObservation(env)

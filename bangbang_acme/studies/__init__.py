@@ -18,7 +18,7 @@ from bangbang_acme.studies import (base, behaviour, distillation, learning_curve
 STUDIES = {study.name: study for study in (
     learning_curves.Heads(), behaviour.Histograms(), behaviour.Disturbances(),
     learning_curves.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum(),
-    distillation.Cloning())}
+    distillation.Cloning(), behaviour.Physics())}
 
 
 def run_study(name: str, options: base.Options, log=print) -> str:

@@ -103,9 +103,16 @@ def conditions(task: str) -> dict:
   return found
 
 
+def physics_conditions(task: str) -> dict:
+  """Nominal physics and each perturbed model of the task's domain."""
+  from bangbang_acme.environments import perturbations
+  return {"none": {}, **{s: {"physics": s} for s in perturbations.settings(task.split(":")[0])}}
+
+
 class Disturbances(_OnHeadRuns):
   name = "disturbances"
   doc = "Transfer to disturbances: return relative to undisturbed"
+  conditions = staticmethod(conditions)
 
   def analyse(self, options, specs, out_dir):
     plt = base.pyplot()
@@ -115,7 +122,7 @@ class Disturbances(_OnHeadRuns):
     heads = list(dict.fromkeys(s.head for s, _ in specs))
     figure, axes = plt.subplots(1, len(tasks), figsize=(6.5 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes.flat, tasks):
-      names = list(conditions(task))
+      names = list(self.conditions(task))
       width = 0.8 / len(heads)
       for j, head in enumerate(heads):
         relative = {name: [] for name in names}
@@ -124,7 +131,7 @@ class Disturbances(_OnHeadRuns):
             continue
           run = runs.load_run(base.run_dir(options, spec))
           returns = {}
-          for name, changes in conditions(task).items():
+          for name, changes in self.conditions(task).items():
             # The same seeds for every condition: 'none' repeats the baseline exactly.
             environment = run.make_environment(**changes)
             returns[name] = [t.episode_return for t in
@@ -150,10 +157,18 @@ class Disturbances(_OnHeadRuns):
     axes.flat[0].legend(fontsize=8)
     figure.suptitle(f"{self.doc} ({episodes} greedy episodes per seed and condition)")
     figure.tight_layout()
-    columns = list(dict.fromkeys(n for task in tasks for n in conditions(task)))
+    columns = list(dict.fromkeys(n for task in tasks for n in self.conditions(task)))
     table = base.markdown_table(["task", "head"] + columns, [
         [task, head] + [cells.get(n, "–") for n in columns] for task, head, cells in rows])
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
                        base.budget_line(specs, options) +
                        f"{episodes} greedy episodes per seed and condition; the same "
                        "environment seeds for every condition.\n")
+
+
+class Physics(Disturbances):
+  """Transfer of the nominally trained policies to perturbed physics (masses, a limb length,
+  damping, friction: environments/perturbations.py)."""
+  name = "physics"
+  doc = "Transfer to perturbed physics: return relative to nominal"
+  conditions = staticmethod(physics_conditions)
