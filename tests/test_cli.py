@@ -73,6 +73,7 @@ def test_dockerignore_keeps_venv_runs_and_git_out_of_the_build_context():
     return any(fnmatch.fnmatch("/".join(parts[:i]), p.lstrip("/"))
                for p in patterns for i in range(1, len(parts) + 1))
   for path in (".venv/lib/python3.10/site.py", "runs/a/checkpoints/ckpt.npz", ".git/HEAD",
+               "studies/runs/a/config.json",
                "bangbang_acme/__pycache__/x.pyc"):
     assert ignored(path), path
   for path in ("bangbang_acme/learning.py", "requirements/lock.txt", "setup.py",
