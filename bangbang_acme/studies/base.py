@@ -219,11 +219,25 @@ def pyplot():
   return plt
 
 
+def runners_of(specs_and_budgets, options: Options) -> str:
+  """How the runs were trained, from their checkpoints (a study may reuse runs that another
+  invocation, with another --runner, trained): e.g. 'distributed runner (2 actors)'."""
+  from bangbang_acme import checkpoint
+  found = set()
+  for spec, _ in specs_and_budgets:
+    directory = run_dir(options, spec)
+    try:
+      saved = checkpoint.latest(os.path.join(directory, "checkpoints"))
+    except checkpoint.CheckpointError:
+      saved = None
+    if saved is not None:
+      found.add(saved.meta.get("runner", "?"))
+  return " and ".join(f"{r} runner" for r in sorted(found)) or "no runs yet"
+
+
 def budget_line(specs_and_budgets, options: Options) -> str:
   budgets = sorted({(s.task, b) for s, b in specs_and_budgets})
   seeds = sorted({s.seed for s, _ in specs_and_budgets})
-  runner = f"{options.runner} runner" + (
-      f", {options.num_actors} actors" if options.runner == "distributed" else "")
   return (f"Budgets: {', '.join(f'{t} {b:,} env steps' for t, b in budgets)}; seeds "
-          f"{', '.join(map(str, seeds))}; {runner}" + ("; SMOKE (tiny networks, not results)"
-                                                       if options.smoke else "") + ".\n")
+          f"{', '.join(map(str, seeds))}; trained with the {runners_of(specs_and_budgets, options)}"
+          + ("; SMOKE (tiny networks, not results)" if options.smoke else "") + ".\n")
