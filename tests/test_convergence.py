@@ -94,7 +94,9 @@ def test_categorical_kl_per_update_stays_near_a_binding_epsilon(head):
 
 
 def test_gaussian_converges_to_bang_bang_with_kl_near_epsilon():
-  config = MPOConfig(**FAST)  # ε_mean = 0.0025, ε_stddev = 1e-6 per dimension
+  # The paper's ε_mean = 0.0025 (the default is 0.01), ε_stddev = 1e-6 per dimension: a bound
+  # that still binds late in training, when the mean is near the optimum.
+  config = MPOConfig(**FAST, epsilon_mean=0.0025)
   policy, obs, kls = train("gaussian", config, 2 * UPDATES)
   signed_mean = jnp.sign(obs) * policy.mean
   assert float(jnp.mean(signed_mean > 0.9)) > 0.95
