@@ -310,7 +310,7 @@ def stop_during_start_up(tmp_path, delay):
       os.killpg(process.pid, signal.SIGKILL)
 
 
-@pytest.mark.parametrize("delay", [1.0, 7.0])
+@pytest.mark.parametrize("delay", [7.0])  # the slow sweep covers 0.5 ... 20 s
 def test_ctrl_c_during_start_up_is_never_lost(tmp_path, delay):
   stop_during_start_up(tmp_path, delay)
 
