@@ -14,7 +14,6 @@ import argparse
 import csv
 import itertools
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -27,6 +26,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "bench"))
 from learner import make_batch, timed  # noqa: E402  (bench/learner.py)
+from throughput import stop_program  # noqa: E402  (bench/throughput.py)
 
 
 def in_program(config_path, seconds, overrides):
@@ -48,11 +48,7 @@ def in_program(config_path, seconds, overrides):
     with open(path, newline="") as f:
       rows = list(csv.DictReader(f))
   finally:
-    process.send_signal(signal.SIGINT)
-    try:
-      process.wait(60)
-    except subprocess.TimeoutExpired:
-      os.killpg(process.pid, signal.SIGKILL)
+    stop_program(process)
   rates = [float(r["learner/sgd_steps_per_second"]) for r in rows[len(rows) // 2:]
            if r["learner/sgd_steps_per_second"] not in ("", "nan")]
   return statistics.median(rates)

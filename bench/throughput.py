@@ -58,6 +58,15 @@ def raw_steps_per_second(task, processes, seconds):
   return sum(rates)
 
 
+def stop_program(process):
+  """Ctrl-C to a program started in its own session; SIGKILL to the session after 60 s."""
+  process.send_signal(signal.SIGINT)
+  try:
+    process.wait(60)
+  except subprocess.TimeoutExpired:
+    os.killpg(process.pid, signal.SIGKILL)
+
+
 def run_program(args, num_actors, overrides):
   """(env steps/s, learner steps/s, actor log rows) over `args.seconds` of a running program."""
   run_dir = os.path.join(tempfile.mkdtemp(), "run")
@@ -78,11 +87,7 @@ def run_program(args, num_actors, overrides):
     time.sleep(args.seconds)
     last, elapsed = read_counts(run_dir), time.time() - start
   finally:
-    process.send_signal(signal.SIGINT)
-    try:
-      process.wait(60)
-    except subprocess.TimeoutExpired:
-      os.killpg(process.pid, signal.SIGKILL)
+    stop_program(process)
   rows = []
   for path in glob.glob(os.path.join(run_dir, "logs", "actor_*.csv")):
     with open(path, newline="") as f:

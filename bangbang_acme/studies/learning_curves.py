@@ -137,11 +137,14 @@ class Penalties(_CurveStudy):
                    f"{behaviour.saturation(actions):.2f}"])
     table = base.markdown_table(["task", "variant", "head", "seed", "penalised return",
                                  "nominal return", "share \\|a\\| > 0.9"], rows)
-    with open(f"{out_dir}/table.md", "a") as f:
-      f.write(f"\nGreedy rollouts ({episodes} episode(s) per run):\n\n{table}")
     import json
-    with open(f"{out_dir}/rollouts.json", "w") as f:
-      json.dump(results, f, indent=2)
+    import os
+    from bangbang_acme.run_dir import atomic_write
+    with open(os.path.join(out_dir, "table.md")) as f:
+      curves_table = f.read()
+    atomic_write(os.path.join(out_dir, "table.md"), curves_table +
+                 f"\nGreedy rollouts ({episodes} episode(s) per run):\n\n{table}")
+    atomic_write(os.path.join(out_dir, "rollouts.json"), json.dumps(results, indent=2))
 
 
 def penalty(options, actions: np.ndarray) -> float:
