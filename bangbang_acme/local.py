@@ -10,6 +10,7 @@ import sys
 import time
 
 from bangbang_acme import builder, loops, runs
+from bangbang_acme.environments import pointmass
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.progress import Progress
 from bangbang_acme.run_dir import RunLogger
@@ -88,6 +89,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
     learner.restore(saved.tree("learner", like=learner.state))
     actor.restore(saved.meta.get("actor", {}))  # a distributed run's has none
     actor.update(wait=True)
+    pointmass.restore_visits(environment, run_dir, "actor")
     print(f"resumed from {saved.path} at {counts['env_steps']} env steps, replay table of "
           f"{client.server_info()[replay.TABLE].current_size} items", file=sys.stderr)
 
@@ -130,6 +132,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
             "env_steps": counts["env_steps"], "episodes": counts["episodes"],
             "episode_return": episode.episode_return,
             "steps_per_second": episode.steps / max(time.time() - episode_start, 1e-9)})
+        pointmass.save_visits(environment, run_dir, "actor")
       due_eval = counts["env_steps"] >= min(next_eval, config.num_env_steps)
       if config.eval_episodes and due_eval:
         learner.publish()

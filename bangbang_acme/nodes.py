@@ -21,7 +21,7 @@ import numpy as np
 from dm_control.rl.control import PhysicsError
 
 from bangbang_acme import builder, checkpoint, loops, runs, stopping
-from bangbang_acme.environments import NonFiniteError
+from bangbang_acme.environments import NonFiniteError, pointmass
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.run_dir import RunLogger, atomic_write
 
@@ -288,6 +288,8 @@ class ActorNode:
     self._source = TimedSource(variable_source)
     self._actor = builder.make_actor(config, networks, self._source, self._adder, actor_id)
     self._logger = RunLogger(run_dir, self._label, "env_steps")
+    self._run_dir = run_dir
+    pointmass.restore_visits(self._environment, run_dir, self._label)
     self.dropped_episodes = 0
 
   def run_episode(self) -> dict:
@@ -315,6 +317,7 @@ class ActorNode:
            "steps_per_second": episode.steps / max(time.time() - start, 1e-9),
            **self._source.percentiles_ms()}
     self._logger.write(row)
+    pointmass.save_visits(self._environment, self._run_dir, self._label)
     return row
 
   def _new_adder(self):

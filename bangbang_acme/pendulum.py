@@ -110,13 +110,18 @@ class Solution:
 
 def value_iteration(dynamics: Dynamics, grid: Grid, cost: str = "MS", discount: float = 0.99,
                     scale: float = 0.5, tolerance: float = 1e-4, max_iterations: int = 5000,
-                    ) -> Solution:
+                    repeat: int = 1) -> Solution:
   """V(s) = max_u r(s, u) + discount V(f(s, u)) on `grid`, until the Bellman residual (max norm)
   is below `tolerance`. Ties between actions go to the smallest |u| (the grid of actions is
-  searched from 0 outwards), so a bang-bang map is not an artefact of tie-breaking."""
+  searched from 0 outwards), so a bang-bang map is not an artefact of tie-breaking.
+
+  With `repeat` > 1 a decision holds u for that many physics steps, and r sums their rewards
+  (the environment's action repeat); `discount` is per decision."""
   theta, omega, u = np.meshgrid(grid.thetas, grid.omegas, grid.actions, indexing="ij")
-  theta_next, omega_next = dynamics.step(theta, omega, u)
-  rewards = reward(theta_next, u, cost, scale)                    # [A, W, U]
+  theta_next, omega_next, rewards = theta, omega, 0.0
+  for _ in range(repeat):
+    theta_next, omega_next = dynamics.step(theta_next, omega_next, u)
+    rewards = rewards + reward(theta_next, u, cost, scale)        # [A, W, U]
   index, weight = _interpolation(grid, theta_next, omega_next)    # [4, A, W, U]
   order = np.argsort(np.abs(grid.actions), kind="stable")         # 0 first, then outwards
   values = np.zeros((len(grid.thetas), len(grid.omegas)))

@@ -260,3 +260,58 @@ def test_each_physics_perturbation_changes_the_compiled_model(domain, task):
     assert not np.allclose(*states), setting
   with pytest.raises(ValueError, match="unknown physics perturbation"):
     make_environment(f"{domain}:{task}", seed=0, physics="no_such_setting")
+
+
+def test_pointmass_explore_resets_to_the_centre_and_records_visits():
+  from bangbang_acme.environments import pointmass
+  env = make_environment("pointmass:explore", seed=0)
+  rng = np.random.default_rng(0)
+  for _ in range(2):
+    ts = env.reset()
+    np.testing.assert_array_equal(ts.observation, np.zeros(4, np.float32))
+    while not ts.last():
+      ts = env.step(rng.choice([-1.0, 1.0], 2).astype(np.float32))
+      assert ts.reward == 0.0
+  visits = env.task.visits
+  assert visits.counts.sum() == visits.steps >= 2000
+  assert 0 < visits.coverage() < 1
+  entered = visits.first >= 0
+  np.testing.assert_array_equal(entered, visits.counts > 0)
+  assert visits.first[visits.cell((0.0, 0.0))] == 0  # the centre's cell, at the start
+  assert len(visits.trail) == -(-visits.steps // pointmass.TRAIL_EVERY)
+
+
+def test_pointmass_circles_continue_and_pay_inside_circles():
+  from bangbang_acme.environments import pointmass
+  env = make_environment("pointmass:circles", seed=0)
+  ts = env.reset()
+  while not ts.last():
+    ts = env.step(np.array([1.0, -1.0], np.float32))
+  last = ts.observation
+  assert last[0] > 0.1 and last[1] < -0.1  # it went towards (+, -)
+  np.testing.assert_allclose(env.reset().observation, last)  # no reset of the state
+  physics = env.physics
+  for x, y, r, value in pointmass.CIRCLES:
+    physics.data.qpos[:] = (x + 0.5 * r, y)
+    physics.forward()
+    assert env.task.get_reward(physics) == value
+  physics.data.qpos[:] = (0.0, -0.25)
+  physics.forward()
+  assert env.task.get_reward(physics) == 0.0
+
+
+def test_pointmass_visits_survive_a_restart(tmp_path):
+  from bangbang_acme.environments import pointmass
+  env = make_environment("pointmass:explore", seed=0)
+  ts = env.reset()
+  for _ in range(100):
+    ts = env.step(np.array([1.0, 1.0], np.float32))
+  pointmass.save_visits(env, str(tmp_path), "actor_0")
+  pointmass.save_visits(make_environment(TASK, seed=0), str(tmp_path), "actor_1")  # no visits
+  saved = pointmass.read_visits(str(tmp_path))
+  assert list(saved) == ["actor_0"]
+  fresh = make_environment("pointmass:explore", seed=0)
+  pointmass.restore_visits(fresh, str(tmp_path), "actor_0")
+  np.testing.assert_array_equal(fresh.task.visits.counts, env.task.visits.counts)
+  np.testing.assert_array_equal(fresh.task.visits.first, env.task.visits.first)
+  assert fresh.task.visits.steps == env.task.visits.steps and fresh.task.visits.trail

@@ -52,3 +52,17 @@ def test_value_iteration_policy_swings_up_in_the_task(solutions, physics):
   actor = optimal_control.GridPolicy(solutions["MS"], optimal_control.orientation_sign(physics))
   trajectory, = runs.rollout(env, actor, 1)
   assert trajectory.episode_return > 700  # upright for most of the 1000 steps
+
+
+def test_value_iteration_with_action_repeat_swings_up(physics):
+  """A decision holds u for 4 physics steps (the pendulum study's action repeat): the solution
+  still swings up and balances in the task run at that repeat."""
+  dynamics = pendulum.Dynamics.from_physics(physics)
+  solution = pendulum.value_iteration(dynamics, pendulum.Grid.make(61, 61, 10.0, 11), "MS",
+                                      tolerance=1e-3, repeat=optimal_control.REPEAT)
+  assert solution.residual < 1e-3
+  env = make_environment("pendulum:swingup", seed=1, action_repeat=optimal_control.REPEAT)
+  actor = optimal_control.GridPolicy(solution, optimal_control.orientation_sign(physics))
+  trajectory, = runs.rollout(env, actor, 1)
+  assert len(trajectory.actions) == 1000 // optimal_control.REPEAT
+  assert trajectory.episode_return > 700

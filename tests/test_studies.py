@@ -150,9 +150,32 @@ def test_pendulum_smoke(out):
     assert results[cost]["residual"] < results["tolerance"]
     assert results[cost]["shares"]["bang_bang"]["extreme"] == 1.0  # greedy Bernoulli: ±1 only
     assert len(results[cost]["final"]["bang_bang"]) == 1
-  assert results["MS"]["shares"]["VI"]["extreme"] > 0.95
-  assert results["MF"]["shares"]["VI"]["zero"] > 0.15
+  # Value iteration at the study's action repeat: bang-bang under MS; MF adds zeros, ME
+  # intermediate actions.
+  vi = {cost: results[cost]["shares"]["VI"] for cost in ("MS", "MF", "ME")}
+  assert vi["MS"]["extreme"] > 0.9
+  assert vi["MF"]["zero"] > vi["MS"]["zero"] + 0.05
+  assert vi["ME"]["interior"] > vi["MS"]["interior"] + 0.1
   assert "| ME | value iteration |" in table
+
+
+def test_pointmass_smoke(out):
+  from bangbang_acme.environments import pointmass
+  study("pointmass", "--smoke", "--heads", "gaussian", "bang_bang", "--out", out)
+  directory, results, table = outputs(out, "pointmass")
+  for task in ("explore", "circles"):
+    assert_png(os.path.join(directory, f"pointmass-{task}.png"))
+    for penalty in ("none", "quadratic"):
+      for head in ("gaussian", "bang_bang"):
+        entry = results[f"pointmass:{task}/{penalty}/{head}"]
+        curve = np.asarray(entry["coverage"][0])
+        assert curve[0] >= 0 and curve[-1] <= 1 and np.all(np.diff(curve) >= 0)
+        variant = "base" if penalty == "none" else "cost"
+        run = os.path.join(out, "runs", base.RunSpec(f"pointmass:{task}", head, 0, variant).key)
+        visits, = pointmass.read_visits(run).values()
+        assert curve[-1] == visits.coverage() > 0  # the run's own record, all of it counted
+        assert entry["visits"] == [visits.steps] and visits.steps >= 1000  # 250 steps x 4
+  assert "| pointmass:circles | quadratic | Bang-Bang | 1 |" in table
 
 
 def test_cloning_smoke(out):

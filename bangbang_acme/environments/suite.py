@@ -68,9 +68,10 @@ class EnvironmentOptions:
 
 
 def available_tasks() -> list[str]:
-  """Every dm_control suite task, as 'domain:task'."""
+  """Every dm_control suite task and this project's point-mass tasks, as 'domain:task'."""
   from dm_control import suite
-  return [f"{d}:{t}" for d, t in suite.ALL_TASKS]
+  from bangbang_acme.environments import pointmass
+  return [f"{d}:{t}" for d, t in suite.ALL_TASKS] + [f"pointmass:{t}" for t in pointmass.TASKS]
 
 
 def parse_task(task: str) -> tuple[str, str]:
@@ -89,7 +90,8 @@ def make_environment(task: str, *, seed: int,
   """A dm_control task with flat float32 observations and actions in [-1, 1].
 
   Args:
-    task: 'domain:task', e.g. 'cartpole:swingup', 'walker:walk', 'pendulum:swingup'.
+    task: 'domain:task', e.g. 'cartpole:swingup', 'walker:walk', 'pendulum:swingup', or one of
+      this project's `pointmass:explore` and `pointmass:circles` (environments/pointmass.py).
     seed: seeds the physics' initial states and every random disturbance.
     options: an `EnvironmentOptions`; keyword `overrides` replace its fields.
 
@@ -104,7 +106,11 @@ def make_environment(task: str, *, seed: int,
     options = EnvironmentOptions.create(**{**dataclasses.asdict(options), **overrides})
   physics_seed, *disturbance_seeds = np.random.SeedSequence(seed).generate_state(5)
 
-  env = suite.load(domain, name, task_kwargs={"random": int(physics_seed)})
+  if domain == "pointmass":
+    from bangbang_acme.environments import pointmass
+    env = pointmass.load(name, random=int(physics_seed))
+  else:
+    env = suite.load(domain, name, task_kwargs={"random": int(physics_seed)})
   if options.physics:
     from bangbang_acme.environments import perturbations
     perturbations.apply(env, domain, options.physics)

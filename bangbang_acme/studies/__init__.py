@@ -12,13 +12,13 @@ import os
 import sys
 import time
 
-from bangbang_acme.studies import (base, behaviour, distillation, learning_curves,
-                                   optimal_control)
+from bangbang_acme.studies import (base, behaviour, distillation, exploration,
+                                   learning_curves, optimal_control)
 
 STUDIES = {study.name: study for study in (
     learning_curves.Heads(), behaviour.Histograms(), behaviour.Disturbances(),
     learning_curves.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum(),
-    distillation.Cloning(), behaviour.Physics())}
+    distillation.Cloning(), behaviour.Physics(), exploration.Pointmass())}
 
 
 def run_study(name: str, options: base.Options, log=print) -> str:

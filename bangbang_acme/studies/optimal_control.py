@@ -17,11 +17,18 @@ from bangbang_acme.studies.base import HEAD_COLORS, HEAD_LABELS, RunSpec
 
 COST_SCALE = 0.05
 TASK = "pendulum:swingup"
-VARIANTS = {"MS": ("base", ()),
-            "MF": ("cost-MF", (f"environment.action_penalty={COST_SCALE}",
-                               "environment.action_penalty_power=1")),
-            "ME": ("cost-ME", (f"environment.action_penalty={COST_SCALE}",
-                               "environment.action_penalty_power=2"))}
+# Every action is held for REPEAT physics steps of 0.02 s (episodes stay 1000 physics steps,
+# 250 decisions), for the agents and for value iteration alike. The paper used no repeat; at
+# repeat 1 and this project's budget (40k env steps, seed 0) neither the Gaussian (0 at 40k)
+# nor Bang-Bang (44) had learnt to swing up, and the study's 18 runs would take ~4 h here.
+REPEAT = 4
+_REPEAT = (f"environment.action_repeat={REPEAT}",)
+VARIANTS = {"MS": ("r4", _REPEAT),
+            "MF": ("r4-MF", _REPEAT + (f"environment.action_penalty={COST_SCALE}",
+                                       "environment.action_penalty_power=1")),
+            "ME": ("r4-ME", _REPEAT + (f"environment.action_penalty={COST_SCALE}",
+                                       "environment.action_penalty_power=2"))}
+BUDGET = 25_000  # env steps (decisions) = 100k physics steps, the other tasks' 100k
 
 
 def shares(actions) -> dict:
@@ -60,7 +67,7 @@ class Pendulum:
   def runs(self, options):
     if options.tasks and tuple(options.tasks) != (TASK,):
       raise ValueError(f"the pendulum study runs on {TASK} only")
-    return [(RunSpec(TASK, head, seed, variant, overrides), learning_curves.budget(options, TASK))
+    return [(RunSpec(TASK, head, seed, variant, overrides), options.budget(TASK, BUDGET))
             for variant, overrides in VARIANTS.values()
             for head in options.pick("heads", base.HEADS)
             for seed in options.pick("seeds", (0,) if options.smoke else (0, 1))]
@@ -83,7 +90,7 @@ class Pendulum:
     sign = orientation_sign(physics)
     for row, (cost, (variant, _)) in enumerate(VARIANTS.items()):
       solution = pendulum.value_iteration(dynamics, grid, cost, discount=0.99, scale=COST_SCALE,
-                                          tolerance=tolerance)
+                                          tolerance=tolerance, repeat=REPEAT)
       maps = {"VI": solution.policy}
       directories = {h: [base.run_dir(options, s) for s, _ in specs
                          if s.variant == variant and s.head == h] for h in heads}
@@ -125,7 +132,8 @@ class Pendulum:
     preamble = (base.budget_line(specs, options) +
                 f"Action cost scale c = {COST_SCALE}; value iteration on a {len(grid.thetas)} x "
                 f"{len(grid.omegas)} (angle x velocity) grid with {len(grid.actions)} actions, "
-                f"discount 0.99, to a Bellman residual below {tolerance} "
+                f"each action held for {REPEAT} physics steps (as the agents' action repeat), "
+                f"discount 0.99 per decision, to a Bellman residual below {tolerance} "
                 f"({residuals}). "
                 "Maps of the trained heads are of the first seed's greedy policy; returns of "
                 f"value iteration are {episodes} episode(s) of its policy in the task.\n")
