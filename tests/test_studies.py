@@ -261,3 +261,22 @@ def test_bad_input_is_a_clear_error(out):
     result = study(*args, "--smoke", "--out", out, check=False)
     assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
     assert "Traceback" not in result.stderr
+
+
+def test_curves_of_runs_evaluated_on_different_steps(tmp_path):
+  """A run continued to a larger budget evaluates on another grid; seeds are then compared at
+  the same env steps (interpolated), never index by index."""
+  def run(name, steps, returns):
+    os.makedirs(tmp_path / name / "logs")
+    rows = "".join(f"{s},{r}\n" for s, r in zip(steps, returns))
+    (tmp_path / name / "logs" / "evaluator.csv").write_text("env_steps,return_mean\n" + rows)
+    return str(tmp_path / name)
+
+  same = [run("a", [10, 20], [1.0, 2.0]), run("b", [10, 20], [3.0, 4.0])]
+  steps, returns = base.curves(same)
+  np.testing.assert_array_equal(steps, [10, 20])
+  np.testing.assert_array_equal(returns, [[1, 2], [3, 4]])
+  other = run("c", [5, 15, 25], [0.0, 10.0, 20.0])
+  steps, returns = base.curves([same[0], other])
+  np.testing.assert_array_equal(steps, [10, 15, 20])
+  np.testing.assert_allclose(returns, [[1.0, 1.5, 2.0], [5.0, 10.0, 15.0]])

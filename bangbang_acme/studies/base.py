@@ -171,15 +171,21 @@ def _train_in_processes(todo, options: Options, log):
 # ----------------------------------------------------------------------------- analysis helpers
 
 def curves(directories: Sequence[str]):
-  """(env_steps, returns [seeds, evaluations]) of the evaluator logs, on the shortest run's
-  evaluation steps."""
+  """(env_steps, returns [seeds, evaluations]) of the evaluator logs. Runs evaluated at the same
+  steps keep them; otherwise (a run continued to a larger budget evaluates on another grid) the
+  returns are interpolated linearly onto every step at which some run was evaluated, within the
+  range that all runs cover."""
   logs = [runs.read_log(d) for d in directories]
-  logs = [log for log in logs if log]
+  logs = [log for log in logs if log and len(log["env_steps"])]
   if not logs:
     return np.zeros(0), np.zeros((0, 0))
-  length = min(len(log["env_steps"]) for log in logs)
-  steps = logs[0]["env_steps"][:length]
-  return steps, np.stack([log["return_mean"][:length] for log in logs])
+  grids = [np.asarray(log["env_steps"], np.float64) for log in logs]
+  if all(len(g) == len(grids[0]) and np.array_equal(g, grids[0]) for g in grids):
+    return grids[0], np.stack([np.asarray(log["return_mean"], np.float64) for log in logs])
+  low, high = max(g[0] for g in grids), min(g[-1] for g in grids)
+  steps = np.unique(np.concatenate(grids))
+  steps = steps[(steps >= low) & (steps <= high)]
+  return steps, np.stack([np.interp(steps, g, log["return_mean"]) for g, log in zip(grids, logs)])
 
 
 def mean_std(values) -> str:

@@ -19,8 +19,9 @@ COST_SCALE = 0.05
 TASK = "pendulum:swingup"
 # Every action is held for REPEAT physics steps of 0.02 s (episodes stay 1000 physics steps,
 # 250 decisions), for the agents and for value iteration alike. The paper used no repeat; at
-# repeat 1 and this project's budget (40k env steps, seed 0) neither the Gaussian (0 at 40k)
-# nor Bang-Bang (44) had learnt to swing up, and the study's 18 runs would take ~4 h here.
+# repeat 1 and 40k env steps (seed 0) neither the Gaussian (0 at 40k) nor Bang-Bang (44) had
+# learnt to swing up, and the study's 18 runs would take ~4 h here; at repeat 4 Bang-Bang
+# returned 858 at 20k decisions.
 REPEAT = 4
 _REPEAT = (f"environment.action_repeat={REPEAT}",)
 VARIANTS = {"MS": ("r4", _REPEAT),
@@ -28,7 +29,7 @@ VARIANTS = {"MS": ("r4", _REPEAT),
                                        "environment.action_penalty_power=1")),
             "ME": ("r4-ME", _REPEAT + (f"environment.action_penalty={COST_SCALE}",
                                        "environment.action_penalty_power=2"))}
-BUDGET = 25_000  # env steps (decisions) = 100k physics steps, the other tasks' 100k
+BUDGET = 40_000  # env steps (decisions) = 160k physics steps
 
 
 def shares(actions) -> dict:
