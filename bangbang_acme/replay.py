@@ -4,6 +4,8 @@ The only module besides `distributed` and the builder that imports Reverb, Tenso
 """
 from __future__ import annotations
 
+import collections
+
 import numpy as np
 import reverb
 from acme import specs as acme_specs
@@ -35,17 +37,119 @@ def make_tables(env_spec: acme_specs.EnvironmentSpec, config: ReplayConfig,
                        rate_limiter=limiter, signature=signature)]
 
 
-def make_adder(client: reverb.Client, sequence_length: int, config: ReplayConfig):
-  return adders.SequenceAdder(client=client, sequence_length=sequence_length,
-                              period=config.period(sequence_length),
+def make_adder(client: reverb.Client, sequence_length: int, config: ReplayConfig,
+               kind: str = "own"):
+  """The actors' writer into `TABLE`: `SequenceWriter` ('own') or Acme's `SequenceAdder`
+  ('acme'); both write the same items (tests/test_replay.py compares them)."""
+  period = config.period(sequence_length)
+  if kind == "own":
+    return SequenceWriter(client, sequence_length, period, config.max_in_flight_items)
+  if kind != "acme":
+    raise ValueError(f"adder kind must be 'own' or 'acme', got {kind!r}")
+  return adders.SequenceAdder(client=client, sequence_length=sequence_length, period=period,
                               priority_fns={TABLE: None},
                               max_in_flight_items=config.max_in_flight_items)
+
+
+class SequenceWriter:
+  """Sequences of `sequence_length` steps every `period` steps into `TABLE`, each step written
+  once (Acme's adder appends a step in two halves) and each item made of column slices.
+
+  The items are Acme's `SequenceAdder`'s with its default end of episode (zero padding): step t
+  holds (o_t, a_t, r_t, d_t, first?, extras_t); the episode's last observation o_T gets zero
+  action, reward, discount and extras; then all-zero steps pad the last item to full length.
+  `tests/test_replay.py` checks the items against Acme's, field by field.
+
+  Steps go to the C++ writer of Reverb's `TrajectoryWriter` as flat lists, and this class keeps
+  the column references itself: the Python wrapper's per-step structure handling was most of
+  the cost of writing (`bench/actor.py`). Reverb is pinned (../shared/stack), and the private
+  attribute is checked when the writer is made.
+  """
+
+  def __init__(self, client: reverb.Client, sequence_length: int, period: int,
+               max_in_flight_items: int, table: str = TABLE):
+    self._client = client
+    self._length, self._period = sequence_length, period
+    self._max_in_flight = max_in_flight_items
+    self._table = table
+    self._writer = None
+    self._columns = None   # per column, the references of the last `sequence_length` steps
+    self._pending = None   # (observation, start_of_episode) of the step not yet written
+    self._steps = 0        # steps of this episode written so far
+
+  def add_first(self, timestep):
+    if not timestep.first():
+      raise ValueError("add_first needs the episode's first timestep (timestep.first())")
+    if self._writer is None:
+      self._writer = self._client.trajectory_writer(num_keep_alive_refs=self._length + 1)
+      if not hasattr(self._writer, "_writer"):
+        raise RuntimeError("this Reverb's TrajectoryWriter has no C++ writer at ._writer; "
+                           "use replay.make_adder(..., kind='acme')")
+    self._pending, self._steps = (timestep.observation, True), 0
+
+  def add(self, action, next_timestep, extras):
+    if self._pending is None:
+      raise ValueError("add_first must be called before add")
+    observation, first = self._pending
+    self._append([observation, action, next_timestep.reward, next_timestep.discount, first,
+                  extras["log_prob"], extras["mask"]])
+    if self._steps >= self._length and (self._steps - self._length) % self._period == 0:
+      self._create_item()
+    if not next_timestep.last():
+      self._pending = (next_timestep.observation, False)
+      return
+    zeros = [np.zeros_like(np.asarray(x)) for x in (
+        next_timestep.observation, action, next_timestep.reward, next_timestep.discount, False,
+        extras["log_prob"], extras["mask"])]
+    self._append([next_timestep.observation] + zeros[1:])
+    delta = self._length - self._steps
+    if delta < 0:
+      delta = (self._period + delta) % self._period
+    for _ in range(delta):
+      self._append(zeros)
+    self._create_item()
+    self.reset()
+
+  def _append(self, flat_step):
+    """One step, columns in the order of `Trajectory` flattened (extras: log_prob, mask)."""
+    references = self._writer._writer.Append(flat_step)
+    if self._columns is None:
+      self._columns = [collections.deque(maxlen=self._length) for _ in references]
+    for column, reference in zip(self._columns, references):
+      column.append(reference)
+    self._steps += 1
+
+  def _create_item(self):
+    self._writer._writer.CreateItem(self._table, 1.0, [list(c) for c in self._columns],
+                                    [False] * len(self._columns))
+    self._writer.flush(self._max_in_flight)
+
+  def reset(self, timeout_ms=None):
+    """Ends the episode: a later `add_first` starts a new one (a cut-off episode's steps never
+    join it)."""
+    if self._writer is not None:
+      self._writer.end_episode(clear_buffers=True, timeout_ms=timeout_ms)
+    if self._columns is not None:
+      for column in self._columns:
+        column.clear()
+    self._pending, self._steps = None, 0
+
+  def close(self, timeout_ms: int = 10_000):
+    if self._writer is not None:
+      try:
+        self._writer.flush(0, timeout_ms=timeout_ms)
+      finally:
+        self._writer.close()
+        self._writer = None
 
 
 def close_adder(adder, timeout_ms: int = 10_000):
   """Flushes and closes the adder's trajectory writer now, as Acme's adder does when it is
   garbage-collected. A Reverb server stopped while a writer's stream is open waits ~2.5 s for
   it; stopped after this, it stops at once."""
+  if isinstance(adder, SequenceWriter):
+    adder.close(timeout_ms)
+    return
   writer = adder._ReverbAdder__writer  # Acme keeps it private; None until the first add
   if writer is not None:
     try:

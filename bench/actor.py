@@ -3,8 +3,9 @@ server) beside raw dm_control stepping of the same task, measured side by side i
 
 Raw: `dm_control.suite.load(domain, task)` stepped with uniform random actions, nothing else.
 Actor loop: the environment as the agent sees it (our wrappers), `acting.Actor` with the numpy
-or the jitted-JAX forward pass, and Acme's SequenceAdder writing into a Reverb table whose
-limiter never blocks (no learner here). Prints steps/s and the ratio to raw per task.
+or the jitted-JAX forward pass, and a sequence writer into a Reverb table whose limiter never
+blocks (no learner here): our `replay.SequenceWriter` (the default) or Acme's `SequenceAdder`.
+Prints steps/s and the ratio to raw per task.
 
   .venv/bin/python bench/actor.py [--steps 3000] [--tasks cartpole:swingup,walker:walk,...]
 """
@@ -43,7 +44,8 @@ def raw_steps_per_second(task: str, steps: int, seed: int = 0) -> float:
   return steps / (time.perf_counter() - start)
 
 
-def actor_steps_per_second(config: ExperimentConfig, steps: int, backend: str) -> float:
+def actor_steps_per_second(config: ExperimentConfig, steps: int, backend: str,
+                           adder_kind: str = "own") -> float:
   env = builder.make_env(config)
   networks = builder.make_networks(config, env)
   params, _ = networks.init(jax.random.PRNGKey(0))
@@ -52,7 +54,7 @@ def actor_steps_per_second(config: ExperimentConfig, steps: int, backend: str) -
                               limiter=reverb.rate_limiters.MinSize(1))
   server = reverb.Server(tables, port=None)
   client = reverb.Client(f"localhost:{server.port}")
-  adder = builder.make_adder(config, client)
+  adder = replay.make_adder(client, config.mpo.sequence_length, config.replay, adder_kind)
   actor = acting.Actor(networks, Params(params), seed=0, adder=adder, backend=backend,
                        variable_update_period=config.variable_update_period)
 
@@ -75,6 +77,7 @@ def actor_steps_per_second(config: ExperimentConfig, steps: int, backend: str) -
   loop(steps)
   rate = steps / (time.perf_counter() - start)
   adder.reset()
+  replay.close_adder(adder)
   server.stop()
   return rate
 
@@ -87,14 +90,17 @@ def main():
   args = parser.parse_args()
   print(f"policy {args.policy}, {args.steps} steps per measurement, JAX on "
         f"{jax.devices()[0].platform}")
-  print(f"{'task':<18} {'raw':>8} {'numpy actor':>12} {'ratio':>6} {'jax actor':>10} {'ratio':>6}")
+  columns = [("numpy", "acme"), ("numpy", "own"), ("jax", "own")]
+  print(f"{'task':<18} {'raw':>8}" + "".join(f" {b + '+' + a:>10} {'ratio':>6}"
+                                           for b, a in columns))
   for task in args.tasks.split(","):
     config = ExperimentConfig(task=task, policy=args.policy)
     raw = raw_steps_per_second(task, args.steps)
-    fast = actor_steps_per_second(config, args.steps, "numpy")
-    jitted = actor_steps_per_second(config, args.steps, "jax")
-    print(f"{task:<18} {raw:8.0f} {fast:12.0f} {fast / raw:6.2f} {jitted:10.0f} "
-          f"{jitted / raw:6.2f}", flush=True)
+    row = f"{task:<18} {raw:8.0f}"
+    for backend, kind in columns:
+      rate = actor_steps_per_second(config, args.steps, backend, kind)
+      row += f" {rate:10.0f} {rate / raw:6.2f}"
+    print(row, flush=True)
 
 
 if __name__ == "__main__":

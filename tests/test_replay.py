@@ -96,3 +96,77 @@ def test_inconsistent_replay_config_fails_before_anything_starts():
     load_config("configs/smoke.toml", ["replay.min_replay_size=100", "replay.max_replay_size=10"])
   with pytest.raises(ValueError, match="error_buffer .* too small"):
     load_config("configs/smoke.toml", ["replay.error_buffer=10.0"])
+
+
+def fake_episode(length, episode):
+  """Timesteps whose every field names its step: observation (t, episode), reward t; odd
+  episodes end in a termination (discount 0), even ones at a time limit (discount 1)."""
+  import dm_env
+  steps = [dm_env.restart(np.array([0.0, episode], np.float32))]
+  for t in range(1, length + 1):
+    last = t == length
+    discount = np.float32(0.0 if last and episode % 2 else 1.0)
+    steps.append(dm_env.TimeStep(dm_env.StepType.LAST if last else dm_env.StepType.MID,
+                                 np.float32(t), discount, np.array([t, episode], np.float32)))
+  return steps
+
+
+def items(client, table, count):
+  out = []
+  for sample in client.sample(table, num_samples=count, emit_timesteps=False):
+    out.append([np.asarray(column) for column in sample.data])
+  return out
+
+
+@pytest.mark.parametrize("length,period,episode_steps", [
+    (4, 3, 10), (4, 3, 2), (5, 2, 11), (3, 1, 7), (4, 4, 4), (4, 3, 3)])
+def test_own_sequence_writer_writes_acmes_items(length, period, episode_steps):
+  """The same episodes through Acme's SequenceAdder and our SequenceWriter give the same items,
+  in the same order, field by field (two episodes each, the second from the same writer)."""
+  from acme.adders import reverb as acme_adders
+  server = reverb.Server([reverb.Table.queue("acme", 1000), reverb.Table.queue("own", 1000)],
+                         port=None)
+  client = reverb.Client(f"localhost:{server.port}")
+  acme = acme_adders.SequenceAdder(client, sequence_length=length, period=period,
+                                   priority_fns={"acme": None}, max_in_flight_items=1)
+  own = replay.SequenceWriter(client, length, period, max_in_flight_items=1, table="own")
+  for episode in range(2):
+    steps = fake_episode(episode_steps, episode)
+    for adder in (acme, own):
+      adder.add_first(steps[0])
+      for t, timestep in enumerate(steps[1:]):
+        extras = {"log_prob": np.float32(-t), "mask": np.float32(1.0)}
+        adder.add(np.array([t + 0.5], np.float32), timestep, extras)
+  replay.close_adder(acme)
+  replay.close_adder(own)
+  sizes = {t: client.server_info()[t].current_size for t in ("acme", "own")}
+  assert sizes["acme"] == sizes["own"] > 0
+  for ours, theirs in zip(items(client, "own", sizes["own"]),
+                          items(client, "acme", sizes["acme"])):
+    assert len(ours) == len(theirs)
+    for a, b in zip(ours, theirs):
+      assert a.shape[0] == length
+      np.testing.assert_array_equal(a, b)
+  server.stop()
+
+
+def test_own_sequence_writer_starts_afresh_after_a_cut_off_episode():
+  server2 = reverb.Server([reverb.Table.queue("own", 100)], port=None)
+  client2 = reverb.Client(f"localhost:{server2.port}")
+  writer = replay.SequenceWriter(client2, 4, 3, max_in_flight_items=1, table="own")
+  steps = fake_episode(10, 0)
+  writer.add_first(steps[0])
+  for t, timestep in enumerate(steps[1:6]):  # cut after 5 steps: one item (steps 0..3)
+    writer.add(np.array([0.0], np.float32), timestep, {"log_prob": np.float32(0),
+                                                       "mask": np.float32(1)})
+  writer.reset()
+  second = fake_episode(4, 2)
+  writer.add_first(second[0])
+  for timestep in second[1:]:
+    writer.add(np.array([0.0], np.float32), timestep, {"log_prob": np.float32(0),
+                                                       "mask": np.float32(1)})
+  replay.close_adder(writer)
+  found = items(client2, "own", client2.server_info()["own"].current_size)
+  episodes = [set(item[0][:, 1].tolist()) - {0.0} for item in found]  # observation[:, 1]
+  assert len(found) == 3 and episodes[1] == episodes[2] == {2.0}  # never mixed with episode 0
+  server2.stop()
