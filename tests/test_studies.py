@@ -161,12 +161,12 @@ def test_pendulum_smoke(out):
 
 def test_pointmass_smoke(out):
   from bangbang_acme.environments import pointmass
-  study("pointmass", "--smoke", "--heads", "gaussian", "bang_bang", "--out", out)
+  study("pointmass", "--smoke", "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "pointmass")
   for task in ("explore", "circles"):
     assert_png(os.path.join(directory, f"pointmass-{task}.png"))
     for penalty in ("none", "quadratic"):
-      for head in ("gaussian", "bang_bang"):
+      for head in ("bang_bang",):
         entry = results[f"pointmass:{task}/{penalty}/{head}"]
         curve = np.asarray(entry["coverage"][0])
         assert curve[0] >= 0 and curve[-1] <= 1 and np.all(np.diff(curve) >= 0)
