@@ -112,6 +112,7 @@ def physics_conditions(task: str) -> dict:
 class Disturbances(_OnHeadRuns):
   name = "disturbances"
   doc = "Transfer to disturbances: return relative to undisturbed"
+  ylabel = "return / undisturbed return"
   conditions = staticmethod(conditions)
 
   def analyse(self, options, specs, out_dir):
@@ -150,11 +151,11 @@ class Disturbances(_OnHeadRuns):
         results[f"{task}/{head}/relative"] = relative
       ax.set_xticks(np.arange(len(names)))
       ax.set_xticklabels(names, rotation=20, fontsize=8)
-      ax.set_ylabel("return / undisturbed return")
+      ax.set_ylabel(self.ylabel)
       ax.set_title(task)
       ax.axhline(1.0, color="k", lw=0.6)
       ax.grid(alpha=0.3, axis="y")
-    axes.flat[0].legend(fontsize=8)
+    axes.flat[-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # off the bars
     figure.suptitle(f"{self.doc} ({episodes} greedy episodes per seed and condition)")
     figure.tight_layout()
     columns = list(dict.fromkeys(n for task in tasks for n in self.conditions(task)))
@@ -171,4 +172,5 @@ class Physics(Disturbances):
   damping, friction: environments/perturbations.py)."""
   name = "physics"
   doc = "Transfer to perturbed physics: return relative to nominal"
+  ylabel = "return / nominal return"
   conditions = staticmethod(physics_conditions)
