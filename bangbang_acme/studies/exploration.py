@@ -67,7 +67,9 @@ class Pointmass:
     unknown = sorted(set(tasks) - set(TASKS))
     if unknown:
       raise ValueError(f"the pointmass study runs on {', '.join(TASKS)}; not {unknown}")
-    return [(RunSpec(task, head, seed, variant, overrides),
+    # Without reward an evaluation measures nothing but the action cost: one episode will do.
+    quiet = {"pointmass:explore": ("eval_episodes=1",), "pointmass:circles": ()}
+    return [(RunSpec(task, head, seed, variant, overrides + quiet[task]),
              options.budget(task, BUDGETS[task]))
             for task in tasks
             for variant, overrides in PENALTIES.values()
