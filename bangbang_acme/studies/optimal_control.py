@@ -35,8 +35,8 @@ BUDGET = 40_000  # env steps (decisions) = 160k physics steps
 def shares(actions) -> dict:
   """Fractions of a policy map at the bounds (|u| > 0.9), near zero (|u| < 0.1), in between."""
   a = np.abs(np.asarray(actions))
-  extreme, zero = float(np.mean(a > 0.9)), float(np.mean(a < 0.1))
-  return {"extreme": extreme, "zero": zero, "interior": 1.0 - extreme - zero}
+  return {"extreme": float(np.mean(a > 0.9)), "zero": float(np.mean(a < 0.1)),
+          "interior": float(np.mean((a >= 0.1) & (a <= 0.9)))}
 
 
 class GridPolicy:
