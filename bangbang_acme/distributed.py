@@ -47,18 +47,18 @@ class ReplayNode(lp.ReverbNode):
       server = builder.make_replay_server(self._config, builder.make_env(self._config),
                                           self._run_dir, port=port)
     except Exception as e:  # a corrupt replay checkpoint, a port in use
-      nodes.log("replay", f"failed: {type(e).__name__}: {e}")
+      stopping.log("replay", f"failed: {type(e).__name__}: {e}")
       if stopping.in_node_process():
         stopping.end_process(1)
       raise
-    nodes.watch_parent("replay", stop)
+    stopping.watch_parent("replay", stop)
     client = server.localhost_client()
 
     def checkpoint():
       if self._config.replay.checkpoint:
-        nodes.log("replay", f"checkpoint {client.checkpoint()}")
+        stopping.log("replay", f"checkpoint {client.checkpoint()}")
 
-    nodes.run_until_stopped("replay", stop.wait, stop, final=checkpoint, exit_process=stopping.in_node_process(),
+    stopping.run_until_stopped("replay", stop.wait, stop, final=checkpoint, exit_process=stopping.in_node_process(),
                             watchdog=_every(60 * self._minutes, checkpoint))
 
 

@@ -160,7 +160,7 @@ def _signal(process, sig):
 
 
 def started(log_path: str) -> bool:
-  """Whether a node got as far as running (its first log line, from `nodes.watch_parent`)."""
+  """Whether a node got as far as running (its first log line, from `stopping.watch_parent`)."""
   try:
     with open(log_path, errors="replace") as f:
       return re.search(r"\] pid \d+, launcher pid", f.read()) is not None

@@ -1,5 +1,5 @@
 """The objects behind the distributed program's nodes, free of Launchpad so each can be tested
-alone: counter, learner, actor, evaluator, and the loop that runs one until it is told to stop.
+alone: counter, learner, actor, evaluator. Each runs through `stopping.run_until_stopped`.
 
 Every node takes `stop`, a `threading.Event` that Launchpad sets on SIGTERM/SIGINT (or a test
 sets by hand). Its work runs in a thread; the node's main thread only waits for `stop`, so a
@@ -10,98 +10,22 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import sys
 import threading
 import time
-import traceback
 
 import jax
 import numpy as np
 from dm_control.rl.control import PhysicsError
 
-from bangbang_acme import builder, checkpoint, loops, runs, stopping
+from bangbang_acme import builder, checkpoint, loops, runs
 from bangbang_acme.environments import NonFiniteError, pointmass
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.run_dir import RunLogger, atomic_write
+from bangbang_acme.stopping import log, run_until_stopped, watch_parent
 
 COUNTER_FILE = runs.COUNTER_FILE
 # Episodes that end in these are dropped (logged), not fatal: the simulation diverged.
 EPISODE_ERRORS = (PhysicsError, NonFiniteError)
-
-
-def log(label: str, message: str):
-  """A line in the node's log. A log that cannot be written (a full disk) never raises: the
-  node's own outcome (exit code, checkpoints) must not depend on it."""
-  try:
-    print(f"[{time.strftime('%H:%M:%S')} {label}] {message}", file=sys.stderr, flush=True)
-  except (OSError, ValueError):
-    pass
-
-
-def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
-  """Stops this process when its parent (the launcher) is gone, e.g. after a SIGKILL of the
-  launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the
-  node's normal stop (final checkpoint); if that has not ended it in 20 s, it exits hard."""
-  parent = os.getppid()
-  stopping.mark_running()
-  log(label, f"pid {os.getpid()}, launcher pid {parent}")
-
-  def poll():
-    while not stop.wait(interval):
-      if os.getppid() != parent:
-        log(label, f"launcher (pid {parent}) is gone: stopping")
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(20)
-        os._exit(1)
-
-  threading.Thread(target=poll, name=f"{label}-parent-watch", daemon=True).start()
-
-
-def run_until_stopped(label: str, work, stop: threading.Event, final=None, watchdog=None,
-                      when_done=None, exit_process: bool = False):
-  """Runs `work()` in a thread until it returns or `stop` is set, calling `watchdog()` every
-  second meanwhile; then `when_done()` if the work finished by itself, and `final()`
-  (checkpoints, log flushes), both in the calling thread (Launchpad's context, which `lp.stop`
-  needs, lives there). A failure in `work` (before the stop) or in `final` is printed and
-  re-raised here, so Launchpad sees it. With `exit_process` (node processes) the process ends
-  right here instead, with exit code 0 or 1 (`stopping.end_process`)."""
-  failure = []
-
-  def target():
-    try:
-      work()
-    except BaseException as e:  # reported by the main thread
-      if stop.is_set():  # a peer that stopped first, say: not this node's failure
-        log(label, f"after the stop: {type(e).__name__}: {e}")
-        return
-      failure.append(e)
-      log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
-
-  thread = threading.Thread(target=target, name=f"{label}-work", daemon=True)
-  thread.start()
-  try:
-    while thread.is_alive() and not stop.wait(1.0):
-      if watchdog is not None:
-        watchdog()
-    finished = not stop.is_set() and not failure
-    stop.set()  # a work loop that ended on its own ends the node's other threads too
-    if finished and when_done is not None:
-      when_done()
-    if final is not None:
-      final()
-  except BaseException as e:
-    log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
-    if exit_process:
-      stopping.end_process(1)
-    raise
-  if failure:
-    if exit_process:
-      stopping.end_process(1)
-    raise RuntimeError(f"{label} failed: {failure[0]!r} (traceback above)")
-  log(label, "stopped")
-  if exit_process:
-    stopping.end_process(0)
 
 
 class CounterNode:

@@ -91,16 +91,15 @@ class SequenceWriter:
     if self._pending is None:
       raise ValueError("add_first must be called before add")
     observation, first = self._pending
-    self._append([observation, action, next_timestep.reward, next_timestep.discount, first,
-                  extras["log_prob"], extras["mask"]])
+    step = [observation, action, next_timestep.reward, next_timestep.discount, first,
+            extras["log_prob"], extras["mask"]]  # the order of `Trajectory` flattened
+    self._append(step)
     if self._steps >= self._length and (self._steps - self._length) % self._period == 0:
       self._create_item()
     if not next_timestep.last():
       self._pending = (next_timestep.observation, False)
       return
-    zeros = [np.zeros_like(np.asarray(x)) for x in (
-        next_timestep.observation, action, next_timestep.reward, next_timestep.discount, False,
-        extras["log_prob"], extras["mask"])]
+    zeros = [np.zeros_like(np.asarray(x)) for x in step]
     self._append([next_timestep.observation] + zeros[1:])
     delta = self._length - self._steps
     if delta < 0:

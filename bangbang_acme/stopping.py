@@ -12,6 +12,9 @@ blocked: the launcher alone reacts to Ctrl-C and stops the nodes in order, with 
 node runs (`mark_running`), SIGTERM keeps its default action: a node still starting has nothing
 to save and ends at once (exit -15), even while blocked in C++ code (a gRPC connect). Once it
 runs, Launchpad's handler sets the node's stop event and the node writes its final checkpoint.
+
+Running a node: `watch_parent` (stop when the launcher is gone), `run_until_stopped` (work in a
+thread, the final checkpoint in the calling one) and `log`, a node log line that never raises.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 
 NODE_ENV = "BANGBANG_NODE"  # set in every node process's environment by the launcher
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -157,3 +161,79 @@ def end_process(code: int):
     with contextlib.suppress(Exception):
       stream.flush()
   os._exit(code)
+
+
+# ------------------------------------------------------------- running a node until it stops
+
+def log(label: str, message: str):
+  """A line in the node's log. A log that cannot be written (a full disk) never raises: the
+  node's own outcome (exit code, checkpoints) must not depend on it."""
+  try:
+    print(f"[{time.strftime('%H:%M:%S')} {label}] {message}", file=sys.stderr, flush=True)
+  except (OSError, ValueError):
+    pass
+
+
+def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
+  """Stops this process when its parent (the launcher) is gone, e.g. after a SIGKILL of the
+  launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the
+  node's normal stop (final checkpoint); if that has not ended it in 20 s, it exits hard."""
+  parent = os.getppid()
+  mark_running()
+  log(label, f"pid {os.getpid()}, launcher pid {parent}")
+
+  def poll():
+    while not stop.wait(interval):
+      if os.getppid() != parent:
+        log(label, f"launcher (pid {parent}) is gone: stopping")
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(20)
+        os._exit(1)
+
+  threading.Thread(target=poll, name=f"{label}-parent-watch", daemon=True).start()
+
+
+def run_until_stopped(label: str, work, stop: threading.Event, final=None, watchdog=None,
+                      when_done=None, exit_process: bool = False):
+  """Runs `work()` in a thread until it returns or `stop` is set, calling `watchdog()` every
+  second meanwhile; then `when_done()` if the work finished by itself, and `final()`
+  (checkpoints, log flushes), both in the calling thread (Launchpad's context, which `lp.stop`
+  needs, lives there). A failure in `work` (before the stop) or in `final` is printed and
+  re-raised here, so Launchpad sees it. With `exit_process` (node processes) the process ends
+  right here instead, with exit code 0 or 1 (`stopping.end_process`)."""
+  failure = []
+
+  def target():
+    try:
+      work()
+    except BaseException as e:  # reported by the main thread
+      if stop.is_set():  # a peer that stopped first, say: not this node's failure
+        log(label, f"after the stop: {type(e).__name__}: {e}")
+        return
+      failure.append(e)
+      log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
+
+  thread = threading.Thread(target=target, name=f"{label}-work", daemon=True)
+  thread.start()
+  try:
+    while thread.is_alive() and not stop.wait(1.0):
+      if watchdog is not None:
+        watchdog()
+    finished = not stop.is_set() and not failure
+    stop.set()  # a work loop that ended on its own ends the node's other threads too
+    if finished and when_done is not None:
+      when_done()
+    if final is not None:
+      final()
+  except BaseException as e:
+    log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
+    if exit_process:
+      end_process(1)
+    raise
+  if failure:
+    if exit_process:
+      end_process(1)
+    raise RuntimeError(f"{label} failed: {failure[0]!r} (traceback above)")
+  log(label, "stopped")
+  if exit_process:
+    end_process(0)

@@ -12,7 +12,7 @@ import pytest
 import reverb
 from dm_control.rl.control import PhysicsError
 
-from bangbang_acme import builder, checkpoint, nodes, runs
+from bangbang_acme import builder, checkpoint, nodes, runs, stopping
 from bangbang_acme.environments.wrappers import Wrapper
 from bangbang_acme.experiment import load_config
 
@@ -166,10 +166,10 @@ def test_run_until_stopped_reports_failures_and_always_finalises():
     raise ValueError("boom")
 
   with pytest.raises(RuntimeError, match="boom"):
-    nodes.run_until_stopped("t", fail, threading.Event(), final=lambda: finals.append(1))
+    stopping.run_until_stopped("t", fail, threading.Event(), final=lambda: finals.append(1))
   stop = threading.Event()
   ticks = []
   threading.Timer(1.5, stop.set).start()
-  nodes.run_until_stopped("t", lambda: time.sleep(30), stop, final=lambda: finals.append(2),
+  stopping.run_until_stopped("t", lambda: time.sleep(30), stop, final=lambda: finals.append(2),
                           watchdog=lambda: ticks.append(1))
   assert finals == [1, 2] and ticks  # a blocked work thread does not block the stop

@@ -15,6 +15,7 @@ The runners save it per actor into `<run_dir>/visits/<actor>.npz` after each epi
 from __future__ import annotations
 
 import collections
+import functools
 import io
 import os
 
@@ -73,7 +74,9 @@ class Visits:
     return visits
 
 
+@functools.lru_cache(maxsize=None)
 def _task_class():
+  """The task class, defined on first use so that importing this module needs no dm_control."""
   from dm_control.suite import base
 
   class Exploration(base.Task):
@@ -137,17 +140,15 @@ def save_visits(environment, run_dir: str, label: str):
   """Writes the environment's `Visits` (if its task keeps one) to `visits/<label>.npz`."""
   from bangbang_acme.run_dir import atomic_write
   visits = _visits_of(environment)
-  if visits is not None:
-    os.makedirs(os.path.join(run_dir, VISITS_DIR), exist_ok=True)
+  if visits is not None:  # atomic_write makes the folder
     atomic_write(os.path.join(run_dir, VISITS_DIR, f"{label}.npz"), visits.to_bytes(), mode="wb")
 
 
 def restore_visits(environment, run_dir: str, label: str):
   """On resume: continue the `Visits` saved by `save_visits`, if the task keeps one."""
   path = os.path.join(run_dir, VISITS_DIR, f"{label}.npz")
-  task = getattr(environment, "task", None)
   if _visits_of(environment) is not None and os.path.exists(path):
-    task.visits = Visits.load(path)
+    environment.task.visits = Visits.load(path)
 
 
 def read_visits(run_dir: str) -> dict:
