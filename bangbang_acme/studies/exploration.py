@@ -33,8 +33,8 @@ def visits_of(directory: str) -> dict:
   config = runs.read_config(directory)
   found = pointmass.read_visits(directory)
   if not found:
-    raise FileNotFoundError(f"{directory} has no visits/ (was it trained on a pointmass task "
-                            "by this version?)")
+    raise ValueError(f"{directory} has no visits/: it was trained before runs recorded visits. "
+                     "Delete that run directory and run the study again to retrain it.")
   scale = len(found) / config.environment.action_repeat  # control steps -> env steps
   first = np.min([np.where(v.first >= 0, v.first * scale, np.inf) for v in found.values()], 0)
   trail = np.concatenate([np.asarray(v.trail, np.float64).reshape(-1, 3) * [scale, 1, 1]
