@@ -29,7 +29,8 @@ def make_networks(config: ExperimentConfig, environment) -> networks_lib.MPONetw
       environment.observation_spec().shape[0], config.head,
       policy_layer_sizes=config.network.policy_layer_sizes,
       critic_layer_sizes=config.network.critic_layer_sizes,
-      init_scale=config.network.init_scale, min_scale=config.network.min_scale)
+      init_scale=config.network.init_scale, min_scale=config.network.min_scale,
+      clip_critic_actions=config.network.clip_critic_actions)
 
 
 def make_tables(config: ExperimentConfig, environment):

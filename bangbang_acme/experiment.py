@@ -29,6 +29,7 @@ class NetworkConfig:
   critic_layer_sizes: tuple = (256, 256, 256)  # paper: (512, 512, 256)
   init_scale: float = 0.5     # Gaussian initial stddev
   min_scale: float = 1e-3     # Gaussian stddev floor
+  clip_critic_actions: bool = False  # critic sees clip(a) to the bounds (the executed action)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -91,10 +91,13 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
                   head: PolicyHead = PolicyHead(),
                   policy_layer_sizes: Sequence[int] = (256, 256, 256),
                   critic_layer_sizes: Sequence[int] = (512, 512, 256),
-                  init_scale: float = 0.5, min_scale: float = 1e-3) -> MPONetworks:
+                  init_scale: float = 0.5, min_scale: float = 1e-3,
+                  clip_critic_actions: bool = False) -> MPONetworks:
   """Networks for actions bounded per dimension by [action_minimum, action_maximum].
 
   init_scale: the Gaussian's initial stddev; min_scale: its floor (stddev = softplus + min).
+  clip_critic_actions: the critic sees actions clipped to the bounds, i.e. the action the
+  environment executes (a Gaussian sample is unbounded; categorical atoms are inside already).
   """
   minimum = np.asarray(action_minimum, np.float32).reshape(-1)
   maximum = np.asarray(action_maximum, np.float32).reshape(-1)
@@ -115,6 +118,8 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
     return distributions.FactorisedCategorical(logits, jnp.asarray(atoms))
 
   def critic_fn(obs, action):
+    if clip_critic_actions:
+      action = jnp.clip(action, minimum, maximum)
     x = layer_norm_mlp(critic_layer_sizes)(jnp.concatenate([obs, action], axis=-1))
     return hk.Linear(1, name="q")(x)[..., 0]
 

@@ -5,7 +5,10 @@ no host transfer, no metrics fetch, no logging); the Learner pulls a host (numpy
 iterator, runs the same compiled step and fetches its metrics each call. The fused variant runs
 `steps_per_update` SGD steps under one `lax.scan` per `Learner.step()`. All measured in this run.
 
-  .venv/bin/python bench/learner.py [--batch_size 256] [--sequence_length 4] [--steps 20]
+Defaults are the experiment's (batch, sequence length, critic sizes); `--paper` takes the
+paper's (batch 256, critic 512-512-256).
+
+  .venv/bin/python bench/learner.py [--paper] [--batch_size 64] [--sequence_length 4] [--steps 20]
 """
 import argparse
 import functools
@@ -17,6 +20,7 @@ import numpy as np
 
 from bangbang_acme import learning
 from bangbang_acme.config import MPOConfig
+from bangbang_acme.experiment import NetworkConfig
 from bangbang_acme.networks import PolicyHead, make_networks
 
 
@@ -44,22 +48,29 @@ def timed(fn, steps):
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--heads", default="gaussian,bang_bang,bang_off_bang,categorical:5")
-  parser.add_argument("--batch_size", type=int, default=256)
-  parser.add_argument("--sequence_length", type=int, default=4)
+  parser.add_argument("--batch_size", type=int, default=MPOConfig.batch_size)
+  parser.add_argument("--sequence_length", type=int, default=MPOConfig.sequence_length)
+  parser.add_argument("--critic_layer_sizes", default=",".join(
+      map(str, NetworkConfig.critic_layer_sizes)))
+  parser.add_argument("--paper", action="store_true",
+                      help="the paper's batch 256 and critic 512,512,256")
   parser.add_argument("--observation_size", type=int, default=24)  # walker walk
   parser.add_argument("--action_size", type=int, default=6)
   parser.add_argument("--fused", type=int, default=8, help="steps per lax.scan in the fused run")
   parser.add_argument("--steps", type=int, default=20)
   args = parser.parse_args()
+  if args.paper:
+    args.batch_size, args.critic_layer_sizes = 256, "512,512,256"
+  critic_sizes = tuple(int(n) for n in args.critic_layer_sizes.split(","))
   rng = np.random.default_rng(0)
   print(f"jax {jax.__version__} on {jax.devices()[0].platform}; batch {args.batch_size} x "
         f"T={args.sequence_length} ({args.batch_size * args.sequence_length} states x 20 samples), "
-        f"obs {args.observation_size}, actions {args.action_size}")
+        f"obs {args.observation_size}, actions {args.action_size}, critic {critic_sizes}")
   print(f"{'head':>14} {'minimal':>9} {'Learner':>9} {'ratio':>6} {'fused/step':>11} {'ratio':>6}")
   for spec in args.heads.split(","):
     head = PolicyHead.parse(spec)
     networks = make_networks(-np.ones(args.action_size), np.ones(args.action_size),
-                             args.observation_size, head)
+                             args.observation_size, head, critic_layer_sizes=critic_sizes)
     config = MPOConfig(batch_size=args.batch_size, sequence_length=args.sequence_length)
     batch = make_batch(head, args.batch_size, args.sequence_length, args.observation_size,
                        args.action_size, rng)

@@ -85,12 +85,13 @@ def first_reaching(evaluations: list, threshold: float):
   return math.nan, math.nan
 
 
-def mean_std(values) -> str:
+def mean_std(values, digits: int = 0) -> str:
+  """mean ± std of the finite values, with how many there were if some were not (nan)."""
   values = np.asarray(values, float)
   reached = values[np.isfinite(values)]
   if not reached.size:
     return "-"
-  text = f"{reached.mean():.0f} ± {reached.std():.0f}"
+  text = f"{reached.mean():.{digits}f} ± {reached.std():.{digits}f}"
   return text if reached.size == values.size else f"{text} ({reached.size}/{values.size})"
 
 

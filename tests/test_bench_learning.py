@@ -30,3 +30,38 @@ def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
                           "--out", str(out)], capture_output=True, text=True, timeout=120)
   assert again.returncode == 0 and "run_local.py" not in again.stdout
   assert list(csv.DictReader(open(out / "runs.csv"))) == runs
+
+
+def test_every_ablation_variant_is_a_valid_config_that_differs_from_the_defaults():
+  sys.path.insert(0, "bench")
+  import ablations
+  from bangbang_acme.experiment import load_config
+  args = ablations.main.__globals__["argparse"].Namespace(
+      config="configs/cartpole_swingup.toml", task="cartpole:swingup", runner="local",
+      num_env_steps=1000, eval_every=500, num_actors=2)
+  defaults = load_config("configs/cartpole_swingup.toml")
+  for name in ablations.VARIANTS:
+    run = ablations.run_args(args, name)
+    config = load_config(run.config, run.overrides)  # raises on an unknown key or bad value
+    assert config.task == "cartpole:swingup"
+    assert (config == defaults) == (name == "defaults"), name
+
+
+def test_ablation_table_from_recorded_runs(tmp_path, monkeypatch, capsys):
+  """The table's cells from given evaluations (train replaced: one piece, no training)."""
+  sys.path.insert(0, "bench")
+  import ablations
+  curves = {0: [(5000, 10, 100.0), (10000, 20, 600.0)], 1: [(5000, 12, 200.0), (10000, 25, 400.0)]}
+
+  def fake_train(run, head, seed, run_dir):
+    evaluations = [dict(env_steps=s, seconds=t, **{"return": r}) for s, t, r in curves[seed]]
+    return {"head": head, "seed": seed, "wall_seconds": 30.0, "env_steps": 10000,
+            "learner_steps": 2500, "sgd_steps_per_second": 2500 / 30.0, "evaluations": evaluations}
+  monkeypatch.setattr(ablations.learning, "train", fake_train)
+  assert ablations.main(["--only", "defaults", "--at", "5000,10000", "--out", str(tmp_path)]) == 0
+  row = open(tmp_path / "ablations.md").read().splitlines()[2]
+  cells = [c.strip() for c in row.strip("|").split("|")]
+  assert cells[0] == "defaults"
+  assert cells[2:5] == ["150 ± 50", "500 ± 100", "325 ± 25"]  # at 5k, at 10k, mean of evals
+  assert cells[5] == "10000 ± 0 (1/2) / 20 ± 0 (1/2)"  # only seed 0 reaches 500
+  assert cells[6] == "0.250 ± 0.000"

@@ -221,3 +221,20 @@ def test_published_policy_is_the_previous_steps_host_copy():
   assert all(isinstance(x, np.ndarray) for x in jax.tree_util.tree_leaves(policy))
   assert tree_equal(policy, before)  # one step stale: copying it never waits for the device
   assert not tree_equal(policy, learner.save().policy_params)
+
+
+@pytest.mark.parametrize("clip", [False, True])
+def test_critic_clips_actions_to_the_bounds_only_when_asked(clip):
+  networks = make_networks(-np.ones(2), np.ones(2), 3, PolicyHead.parse("gaussian"), (8,), (8,),
+                           clip_critic_actions=clip)
+  _, params = networks.init(jax.random.PRNGKey(0))
+  obs = jnp.ones((3, 3))
+  inside = jnp.array([[1.0, -1.0], [0.3, 1.0], [-0.5, 0.2]])
+  outside = jnp.array([[3.0, -1.7], [0.3, 1.2], [-0.5, 0.2]])  # the first two rows clip to inside
+  q_in = networks.critic.apply(params, obs, inside)
+  q_out = networks.critic.apply(params, obs, outside)
+  np.testing.assert_allclose(q_in[2], q_out[2])
+  if clip:
+    np.testing.assert_allclose(q_in, q_out)
+  else:
+    assert np.all(np.abs(q_in[:2] - q_out[:2]) > 1e-6)
