@@ -29,7 +29,9 @@ class NetworkConfig:
   critic_layer_sizes: tuple = (256, 256, 256)  # paper: (512, 512, 256)
   init_scale: float = 0.5     # Gaussian initial stddev
   min_scale: float = 1e-3     # Gaussian stddev floor
-  clip_critic_actions: bool = False  # critic sees clip(a) to the bounds (the executed action)
+  # The critic values clip(a) to the bounds, the action the environment executes (a Gaussian
+  # sample is unbounded). Ablation (README): Gaussian on cartpole at 40k env steps, 728 vs 350.
+  clip_critic_actions: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +118,10 @@ def _parse_override(text: str) -> dict:
 
 def config_from_dict(values: dict) -> ExperimentConfig:
   """The config saved as `<run_dir>/config.json` (or any dict of its keys), checked like TOML."""
+  network = values.get("network")
+  if isinstance(network, dict) and "clip_critic_actions" not in network:
+    # Saved before the key existed (default True since): those runs trained without clipping.
+    values = dict(values, network=dict(network, clip_critic_actions=False))
   return _apply(ExperimentConfig(), values)
 
 

@@ -24,10 +24,10 @@ import learning  # noqa: E402  (bench/learning.py)
 
 # name -> (what it changes, overrides, config file or None for the task config)
 VARIANTS = {
-    "defaults": ("the defaults (batch 64, lr 3e-4, ε_mean 0.01, SPI 48, critic 256³, Retrace, "
-                 "T 4, N 20, target period 100)", [], None),
-    "clip_critic_actions": ("critic sees clip(a) to the bounds",
-                            ["network.clip_critic_actions=True"], None),
+    "defaults": ("the defaults (batch 64, lr 3e-4, ε_mean 0.01, SPI 48, critic 256³ on "
+                 "clipped actions, Retrace, T 4, N 20, target period 100)", [], None),
+    "no_clip_critic_actions": ("critic sees the unclipped Gaussian sample",
+                               ["network.clip_critic_actions=False"], None),
     "epsilon_mean_paper": ("ε_mean 0.0025 (paper)", ["mpo.epsilon_mean=0.0025"], None),
     "lr_1e-4": ("policy and critic lr 1e-4 (paper)",
                 ["mpo.policy_learning_rate=1e-4", "mpo.critic_learning_rate=1e-4"], None),

@@ -91,3 +91,12 @@ def test_the_progress_bar_keeps_its_total_past_the_limit():
   progress.close()
   text = stream.getvalue()
   assert "20000/20000" in text and "21000step" not in text
+
+
+def test_a_config_saved_before_clip_critic_actions_existed_keeps_training_unclipped():
+  from bangbang_acme.experiment import config_from_dict
+  saved = load_config("configs/cartpole_swingup.toml").to_dict()
+  assert saved["network"].pop("clip_critic_actions") is True  # the default now
+  assert config_from_dict(saved).network.clip_critic_actions is False
+  saved["network"]["clip_critic_actions"] = True
+  assert config_from_dict(saved).network.clip_critic_actions is True
