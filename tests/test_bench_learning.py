@@ -1,4 +1,6 @@
-"""bench/learning.py --smoke: two real runs one after another, their table, CSVs and figure."""
+"""bench/learning.py --smoke: two real runs one after another, their table, CSVs and figure;
+bench/ablations.py's variants and table."""
+import argparse
 import csv
 import os
 import subprocess
@@ -36,7 +38,7 @@ def test_every_ablation_variant_is_a_valid_config_that_differs_from_the_defaults
   sys.path.insert(0, "bench")
   import ablations
   from bangbang_acme.experiment import load_config
-  args = ablations.main.__globals__["argparse"].Namespace(
+  args = argparse.Namespace(
       config="configs/cartpole_swingup.toml", task="cartpole:swingup", runner="local",
       num_env_steps=1000, eval_every=500, num_actors=2)
   defaults = load_config("configs/cartpole_swingup.toml")
