@@ -4,10 +4,11 @@ Runs each (head, seed) one after another, so runs never share cores. Each goes t
 README's main command (the distributed program, `launch/run_distributed.py`), or the
 single-process runner with `--runner local`. Per run and as mean ± std over seeds, it prints
 the return at each evaluation, the env steps and wall-clock seconds (from the command's start)
-to first reach each threshold, learner SGD steps/s and env steps/s. It writes `runs.csv`,
-`evaluations.csv` and `learning.png` (return vs env steps and vs seconds, one line per head,
-± std shaded) into `--out`. A run whose directory already holds a finished run is read, not
-rerun, so an interrupted benchmark continues where it stopped.
+to first reach each threshold, the lowest return after the first at or above `--steady`
+(a steady climb stays near it), the final return over the best, learner SGD steps/s and env
+steps/s. It writes `runs.csv`, `evaluations.csv` and `learning.png` (return vs env steps and
+vs seconds, one line per head, ± std shaded) into `--out`. A run whose directory already
+holds a finished run is read, not rerun, so an interrupted benchmark continues where it stopped.
 
   .venv/bin/python bench/learning.py --heads gaussian,bang_bang --seeds 0,1 \\
       [--config configs/cartpole_swingup.toml] [--num_env_steps 100000] [--runner local] \\
@@ -95,31 +96,46 @@ def mean_std(values, digits: int = 0) -> str:
   return text if reached.size == values.size else f"{text} ({reached.size}/{values.size})"
 
 
-def summarise(results: list, thresholds: list) -> list:
-  """Rows of runs.csv: one per run, each threshold's env steps and seconds."""
+def lowest_after(evaluations: list, threshold: float) -> float:
+  """The lowest return after the first evaluation at or above `threshold` (nan if none comes
+  after it): how far a run falls back once it got there."""
+  for i, e in enumerate(evaluations):
+    if e["return"] >= threshold:
+      return min((later["return"] for later in evaluations[i + 1:]), default=math.nan)
+  return math.nan
+
+
+def summarise(results: list, thresholds: list, steady: float = 700.0) -> list:
+  """Rows of runs.csv: one per run, each threshold's env steps and seconds, the lowest return
+  after the first at or above `steady`, and the final return over the best."""
   rows = []
   for r in results:
     row = {k: r[k] for k in ("head", "seed", "wall_seconds", "env_steps", "learner_steps",
                              "sgd_steps_per_second", "env_steps_per_second")}
     row["final_return"] = r["evaluations"][-1]["return"] if r["evaluations"] else math.nan
     row["best_return"] = max((e["return"] for e in r["evaluations"]), default=math.nan)
+    row[f"lowest_after_{steady:g}"] = lowest_after(r["evaluations"], steady)
+    row["final_over_best"] = row["final_return"] / row["best_return"]
     for t in thresholds:
       row[f"steps_to_{t:g}"], row[f"seconds_to_{t:g}"] = first_reaching(r["evaluations"], t)
     rows.append(row)
   return rows
 
 
-def print_report(rows: list, results: list, thresholds: list):
+def print_report(rows: list, results: list, thresholds: list, steady: float = 700.0):
   for r in results:
     curve = " ".join(f"{e['return']:.0f}" for e in r["evaluations"])
     print(f"{r['head']:>14} seed {r['seed']}: returns {curve}")
   heads = list(dict.fromkeys(row["head"] for row in rows))
-  columns = ["final", "best"] + [f"to {t:g}: steps / s" for t in thresholds] + ["SGD/s", "env/s"]
+  columns = (["final", "best", "final / best", f"lowest after first ≥ {steady:g}"] +
+             [f"to {t:g}: steps / s" for t in thresholds] + ["SGD/s", "env/s"])
   print("| head | seeds | " + " | ".join(columns) + " |")
   print("|" + " --- |" * (len(columns) + 2))
   for head in heads:
     mine = [row for row in rows if row["head"] == head]
-    cells = [mean_std([m["final_return"] for m in mine]), mean_std([m["best_return"] for m in mine])]
+    cells = [mean_std([m["final_return"] for m in mine]), mean_std([m["best_return"] for m in mine]),
+             mean_std([m["final_over_best"] for m in mine], 2),
+             mean_std([m[f"lowest_after_{steady:g}"] for m in mine])]
     for t in thresholds:
       cells.append(mean_std([m[f"steps_to_{t:g}"] for m in mine]) + " / " +
                    mean_std([m[f"seconds_to_{t:g}"] for m in mine]))
@@ -185,6 +201,8 @@ def main(argv=None):
   parser.add_argument("--num_env_steps", type=int)
   parser.add_argument("--eval_every", type=int)
   parser.add_argument("--thresholds", default="500,700,800")
+  parser.add_argument("--steady", type=float, default=700.0,
+                      help="report each run's lowest return after its first at or above this")
   parser.add_argument("--set", dest="overrides", action="append", default=[])
   parser.add_argument("--out", default=os.path.join(ROOT, "bench", "out", "learning"))
   parser.add_argument("--smoke", action="store_true",
@@ -201,11 +219,11 @@ def main(argv=None):
   results = [train(args, head, int(seed), os.path.join(
       args.out, "runs", f"{head.replace(':', '')}-s{seed}"))
              for head in args.heads.split(",") for seed in args.seeds.split(",")]
-  rows = summarise(results, thresholds)
+  rows = summarise(results, thresholds, args.steady)
   write_csv(os.path.join(args.out, "runs.csv"), rows)
   write_csv(os.path.join(args.out, "evaluations.csv"),
             [dict(head=r["head"], seed=r["seed"], **e) for r in results for e in r["evaluations"]])
-  print_report(rows, results, thresholds)
+  print_report(rows, results, thresholds, args.steady)
   plot(results, os.path.join(args.out, "learning.png"),
        f"{os.path.basename(args.config)}, {args.runner} runner" +
        (f", {' '.join(args.overrides)}" if args.overrides else ""))

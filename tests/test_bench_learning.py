@@ -2,6 +2,7 @@
 bench/ablations.py's variants and table."""
 import argparse
 import csv
+import math
 import os
 import subprocess
 import sys
@@ -67,3 +68,21 @@ def test_ablation_table_from_recorded_runs(tmp_path, monkeypatch, capsys):
   assert cells[2:5] == ["150 ± 50", "500 ± 100", "325 ± 25"]  # at 5k, at 10k, mean of evals
   assert cells[5] == "10000 ± 0 (1/2) / 20 ± 0 (1/2)"  # only seed 0 reaches 500
   assert cells[6] == "0.250 ± 0.000"
+
+
+def test_summary_of_given_curves_first_reaching_lowest_after_and_final_over_best():
+  sys.path.insert(0, "bench")
+  import learning
+  returns = [100.0, 720.0, 650.0, 810.0, 790.0]
+  result = {"head": "gaussian", "seed": 0, "wall_seconds": 50.0, "env_steps": 5000,
+            "learner_steps": 1000, "sgd_steps_per_second": 20.0, "env_steps_per_second": 100.0,
+            "evaluations": [{"env_steps": 1000 * (i + 1), "seconds": 10.0 * (i + 1), "return": r}
+                            for i, r in enumerate(returns)]}
+  row, = learning.summarise([result], [700, 800, 900], steady=700)
+  assert (row["steps_to_700"], row["seconds_to_700"]) == (2000, 20.0)
+  assert (row["steps_to_800"], row["seconds_to_800"]) == (4000, 40.0)
+  assert math.isnan(row["steps_to_900"])
+  assert row["lowest_after_700"] == 650.0  # the dip after the first evaluation above 700
+  assert row["final_over_best"] == 790.0 / 810.0
+  never, = learning.summarise([dict(result, evaluations=result["evaluations"][:1])], [700])
+  assert math.isnan(never["lowest_after_700"]) and never["final_over_best"] == 1.0
