@@ -115,7 +115,10 @@ def summarise(results: list, thresholds: list, steady: float = 700.0) -> list:
     row["final_return"] = r["evaluations"][-1]["return"] if r["evaluations"] else math.nan
     row["best_return"] = max((e["return"] for e in r["evaluations"]), default=math.nan)
     row[f"lowest_after_{steady:g}"] = lowest_after(r["evaluations"], steady)
-    row["final_over_best"] = row["final_return"] / row["best_return"]
+    # Only for a positive best: a ratio of a zero or negative return (a penalised task) says
+    # nothing, and 0 / 0 would end the report after hours of runs.
+    best = row["best_return"]
+    row["final_over_best"] = row["final_return"] / best if best > 0 else math.nan
     for t in thresholds:
       row[f"steps_to_{t:g}"], row[f"seconds_to_{t:g}"] = first_reaching(r["evaluations"], t)
     rows.append(row)
