@@ -9,10 +9,13 @@ to first reach each threshold, the lowest return after the first at or above `--
 steps/s. It writes `runs.csv`, `evaluations.csv` and `learning.png` (return vs env steps and
 vs seconds, one line per head, ± std shaded) into `--out`. A run whose directory already
 holds a finished run is read, not rerun, so an interrupted benchmark continues where it stopped.
+`--report` trains nothing: it reads the finished runs among --heads x --seeds (per head, the
+seeds it has) and reports them.
 
   .venv/bin/python bench/learning.py --heads gaussian,bang_bang --seeds 0,1 \\
       [--config configs/cartpole_swingup.toml] [--num_env_steps 100000] [--runner local] \\
       [--set mpo.batch_size=64 ...] [--thresholds 500,700,800] [--out bench/out/learning]
+  .venv/bin/python bench/learning.py --report --out bench/out/learning   # read back only
   .venv/bin/python bench/learning.py --smoke   # tiny networks, 2000 steps, under 2 minutes
 """
 from __future__ import annotations
@@ -36,12 +39,14 @@ RUNNERS = {"distributed": "launch/run_distributed.py", "local": "launch/run_loca
 RESULT = "bench-result.json"  # in each run directory, once the run has finished
 
 
-def train(args, head: str, seed: int, run_dir: str) -> dict:
-  """Runs (or reads back) one training run; returns its result."""
+def train(args, head: str, seed: int, run_dir: str):
+  """Runs (or reads back) one training run; returns its result (None: not run, --report)."""
   result_path = os.path.join(run_dir, RESULT)
   if os.path.exists(result_path):
     with open(result_path) as f:
       return json.load(f)
+  if args.report:
+    return None
   if os.path.exists(run_dir):
     raise SystemExit(f"{run_dir} holds an unfinished run: move it away to rerun it")
   command = [sys.executable, os.path.join(ROOT, RUNNERS[args.runner]), "--config", args.config,
@@ -208,6 +213,8 @@ def main(argv=None):
                       help="report each run's lowest return after its first at or above this")
   parser.add_argument("--set", dest="overrides", action="append", default=[])
   parser.add_argument("--out", default=os.path.join(ROOT, "bench", "out", "learning"))
+  parser.add_argument("--report", action="store_true",
+                      help="train nothing: report the finished runs in --out")
   parser.add_argument("--smoke", action="store_true",
                       help="configs/smoke.toml, 2000 env steps, gaussian and bang_bang, seed 0")
   args = parser.parse_args(argv)
@@ -222,6 +229,10 @@ def main(argv=None):
   results = [train(args, head, int(seed), os.path.join(
       args.out, "runs", f"{head.replace(':', '')}-s{seed}"))
              for head in args.heads.split(",") for seed in args.seeds.split(",")]
+  results = [r for r in results if r is not None]
+  if not results:
+    raise SystemExit(f"no finished runs of heads {args.heads}, seeds {args.seeds} in "
+                     f"{args.out}/runs")
   rows = summarise(results, thresholds, args.steady)
   write_csv(os.path.join(args.out, "runs.csv"), rows)
   write_csv(os.path.join(args.out, "evaluations.csv"),

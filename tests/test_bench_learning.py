@@ -33,6 +33,20 @@ def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
                           "--out", str(out)], capture_output=True, text=True, timeout=120)
   assert again.returncode == 0 and "run_local.py" not in again.stdout
   assert list(csv.DictReader(open(out / "runs.csv"))) == runs
+  # --report reads what is finished and trains nothing, not even the runs that are missing.
+  report = [sys.executable, "bench/learning.py", "--report", "--heads",
+            "gaussian,bang_off_bang,bang_bang", "--seeds", "0,1", "--thresholds", "50,100"]
+  read = subprocess.run(report + ["--out", str(out)], capture_output=True, text=True,
+                        timeout=120)
+  assert read.returncode == 0, read.stderr[-2000:]
+  assert sorted(os.listdir(out / "runs")) == ["bang_bang-s0", "bang_bang-s0.log",
+                                              "gaussian-s0", "gaussian-s0.log"]
+  assert [(r["head"], r["seed"]) for r in csv.DictReader(open(out / "runs.csv"))] == [
+      ("gaussian", "0"), ("bang_bang", "0")]
+  empty = subprocess.run(report + ["--out", str(tmp_path / "empty")], capture_output=True,
+                         text=True, timeout=120)
+  assert empty.returncode != 0 and "no finished runs" in empty.stderr
+  assert not os.path.exists(tmp_path / "empty" / "runs")
 
 
 def test_every_ablation_variant_is_a_valid_config_that_differs_from_the_defaults():
