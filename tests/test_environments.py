@@ -202,22 +202,36 @@ def test_canonical_actions_map_onto_task_bounds():
   np.testing.assert_allclose(np.concatenate(received), [0.0, 1.0, 2.0, 2.0])
 
 
-def test_non_finite_observation_raises_a_clear_error():
-  values = np.zeros((10, 3), np.float32)
-  values[4, 1] = np.nan
+def _guarded(values):
+  """FiniteGuard over a fake task whose dict observation {'position': values[t]}."""
   fake = CounterEnvironment(values)
-  fake.observation_spec = lambda: {"position": specs.Array((3,), np.float32)}
+  fake.observation_spec = lambda: {"position": specs.Array(values.shape[1:], values.dtype)}
   as_dict = type("Dict", (wrappers.Wrapper,), {
       "reset": lambda self: self._wrap(self._environment.reset()),
       "step": lambda self, a: self._wrap(self._environment.step(a)),
       "_wrap": lambda self, ts: ts._replace(observation={"position": ts.observation}),
   })(fake)
-  env = wrappers.FiniteGuard(as_dict, "fake:task")
+  return wrappers.FiniteGuard(as_dict, "fake:task")
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0.0], [np.inf, 0.0], [np.inf, -np.inf]])
+def test_non_finite_observation_raises_a_clear_error(bad):
+  values = np.zeros((10, 3), np.float64)
+  values[4, :2] = bad
+  env = _guarded(values)
   env.reset()
   for _ in range(3):
     env.step(np.zeros(1))
   with pytest.raises(NonFiniteError, match="non-finite position at step 4"):
     env.step(np.zeros(1))
+
+
+def test_finite_observations_whose_sum_overflows_pass_the_guard():
+  values = np.full((10, 3), 1e308)  # each finite; their sum is inf
+  env = _guarded(values)
+  env.reset()
+  for _ in range(5):
+    assert np.array_equal(env.step(np.zeros(1)).observation["position"], values[0])
 
 
 def test_unknown_task_and_option_list_the_valid_ones():

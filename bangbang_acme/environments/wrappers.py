@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import abc
 import collections
+import math
 from typing import Optional
 
 import dm_env
@@ -85,13 +86,17 @@ class CanonicalActions(Wrapper):
     spec = environment.action_spec()
     self._low = np.asarray(np.broadcast_to(spec.minimum, spec.shape), np.float64)
     self._high = np.asarray(np.broadcast_to(spec.maximum, spec.shape), np.float64)
+    # Most dm_control tasks' bounds are [-1, 1] already: clipping is all there is to do.
+    self._identity = bool(np.all(self._low == -1.0) and np.all(self._high == 1.0))
     self._dtype = spec.dtype
     self._spec = specs.BoundedArray(spec.shape, np.float32, -1.0, 1.0, name="action")
 
   def step(self, action):
-    action = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-    scaled = self._low + (action + 1.0) * 0.5 * (self._high - self._low)
-    return self._environment.step(scaled.astype(self._dtype))
+    # np.minimum / np.maximum: np.clip's Python wrapper costs more than the clipping here.
+    action = np.maximum(np.minimum(np.asarray(action, np.float64), 1.0), -1.0)
+    if not self._identity:
+      action = self._low + (action + 1.0) * 0.5 * (self._high - self._low)
+    return self._environment.step(action.astype(self._dtype, copy=False))
 
   def action_spec(self):
     return self._spec
@@ -106,6 +111,15 @@ class FiniteGuard(Wrapper):
     self._steps = 0
 
   def _check(self, timestep):
+    # Fast path, one reduction per observation: a finite sum means every value is finite. A
+    # non-finite sum (a NaN or inf, or an overflow of finite values) gets the exact check.
+    reward = timestep.reward
+    if reward is None or math.isfinite(reward):
+      for value in timestep.observation.values():
+        if not math.isfinite(np.add.reduce(value, axis=None)):
+          break
+      else:
+        return timestep
     bad = [k for k, v in timestep.observation.items() if not np.all(np.isfinite(v))]
     if timestep.reward is not None and not np.isfinite(timestep.reward):
       bad.append("reward")
