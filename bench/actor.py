@@ -48,7 +48,7 @@ def raw_stepper(task: str, seed: int = 0):
     for _ in range(n):
       if env.step(rng.uniform(spec.minimum, spec.maximum)).last():
         env.reset()
-  return run, lambda: None
+  return run
 
 
 def actor_stepper(config: ExperimentConfig, backend: str, adder_kind: str = "own"):
@@ -65,9 +65,9 @@ def actor_stepper(config: ExperimentConfig, backend: str, adder_kind: str = "own
       client, config.mpo.sequence_length, config.replay, adder_kind)
   actor = acting.Actor(networks, Params(params), seed=0, adder=adder, backend=backend,
                        variable_update_period=config.variable_update_period)
+  warm = acting.Actor(networks, Params(params), seed=0, backend=backend)
   for _ in range(50):  # compile (JAX) and warm up
-    acting.Actor(networks, Params(params), seed=0, backend=backend).select_action(
-        env.reset().observation)
+    warm.select_action(env.reset().observation)
   state = {"ts": env.reset()}
   actor.observe_first(state["ts"])
 
@@ -123,7 +123,7 @@ def main():
                                            for b, a in columns))
   for task in args.tasks.split(","):
     config = ExperimentConfig(task=task, policy=args.policy)
-    raw_run, _ = raw_stepper(task)
+    raw_run = raw_stepper(task)
     raws, cells = [], ""
     for backend, kind in columns:
       actor_run, close = actor_stepper(config, backend, kind)

@@ -232,7 +232,7 @@ def main(argv=None):
   results = [r for r in results if r is not None]
   if not results:
     raise SystemExit(f"no finished runs of heads {args.heads}, seeds {args.seeds} in "
-                     f"{args.out}/runs")
+                     f"{args.out}/runs: check --out, or run without --report to train them")
   rows = summarise(results, thresholds, args.steady)
   write_csv(os.path.join(args.out, "runs.csv"), rows)
   write_csv(os.path.join(args.out, "evaluations.csv"),
