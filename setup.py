@@ -38,6 +38,7 @@ setuptools.setup(
     description="Bang-bang (Bernoulli) and Gaussian MPO for continuous control, Acme-style.",
     long_description=__doc__,
     packages=setuptools.find_packages(include=["bangbang_acme", "bangbang_acme.*"]),
+    package_data={"bangbang_acme": ["loopback.c"]},  # built at launch (bangbang_acme/loopback.py)
     python_requires=">=3.10",
     install_requires=CORE,
     extras_require={"distributed": [f'{r}; python_version == "3.10"' for r in DISTRIBUTED]},

@@ -24,6 +24,9 @@ def _parser(prog: str, description: str) -> argparse.ArgumentParser:
   parser.add_argument("--resume", action="store_true", help="continue the run in --run_dir "
                       "from its newest good checkpoint")
   parser.add_argument("--checkpoint_minutes", type=float, default=10.0)
+  parser.add_argument("--bind_all_interfaces", action="store_true",
+                      help="let the Reverb and Courier servers listen on every network "
+                      "interface (default: loopback only)")
   parser.add_argument("--set", dest="overrides", action="append", default=[],
                       metavar="KEY=VALUE", help="override a config key, e.g. "
                       "--set mpo.batch_size=64 --set environment.action_repeat=2")
@@ -93,6 +96,12 @@ def resumed_config(run_dir: str, path=None, overrides=(), fields=None):
 
 def main(argv=None) -> int:
   args = parse_args(argv)
+  if argv is None:  # a command line: restart with the in-process Reverb server on loopback
+    from bangbang_acme import loopback
+    try:
+      loopback.restart_preloaded(args.bind_all_interfaces)
+    except loopback.LoopbackError as e:
+      return _error("bangbang-train", e)
   try:
     config, run_dir = _experiment(args, "bangbang-train")
   except ValueError as e:
@@ -128,12 +137,14 @@ def main_distributed(argv=None) -> int:
       raise ValueError(f"--num_actors must be >= 1, got {args.num_actors}")
   except ValueError as e:
     return _error("bangbang-launch", e)
-  from bangbang_acme import checkpoint, launcher
+  from bangbang_acme import checkpoint, launcher, loopback
   from bangbang_acme.run_dir import RunDirError
   try:
     return launcher.run(config, run_dir, num_actors=args.num_actors, resume=args.resume,
-                        checkpoint_minutes=args.checkpoint_minutes, stop=stop)
-  except (checkpoint.CheckpointError, FileExistsError, ImportError, RunDirError) as e:
+                        checkpoint_minutes=args.checkpoint_minutes, stop=stop,
+                        bind_all_interfaces=args.bind_all_interfaces)
+  except (checkpoint.CheckpointError, FileExistsError, ImportError, RunDirError,
+          loopback.LoopbackError) as e:
     return _error("bangbang-launch", e)
 
 

@@ -13,13 +13,14 @@ import functools
 import io
 import os
 import time
+from typing import Optional
 
 import launchpad as lp
 from launchpad.launch import worker_manager
 from launchpad.launch.run_locally import launch_local_output_to_files
 from launchpad.nodes.python.local_multi_processing import PythonProcess
 
-from bangbang_acme import builder, nodes, stopping
+from bangbang_acme import builder, loopback, nodes, stopping
 from bangbang_acme.experiment import ExperimentConfig
 
 NODE_LOG_DIR = "nodes"  # in the run directory: <group>/<index> per node process
@@ -136,21 +137,24 @@ def make_program(config: ExperimentConfig, run_dir: str, *, num_actors: int = 2,
   return program
 
 
-def local_resources(learner_device: bool = True) -> dict:
+def local_resources(learner_device: bool = True, loopback_library: Optional[str] = None) -> dict:
   """Per-group process settings: only the learner may see an accelerator; every process takes
-  accelerator memory as needed rather than preallocating it; each knows it is a node."""
-  cpu_only = {"CUDA_VISIBLE_DEVICES": "", "JAX_PLATFORMS": "cpu",
-              "XLA_PYTHON_CLIENT_PREALLOCATE": "false", stopping.NODE_ENV: "1"}
+  accelerator memory as needed rather than preallocating it; each knows it is a node; with
+  `loopback_library` (bangbang_acme.loopback), each node's servers listen on loopback only."""
+  common = {"XLA_PYTHON_CLIENT_PREALLOCATE": "false", stopping.NODE_ENV: "1"}
+  if loopback_library:
+    common.update(loopback.preload_env(loopback_library))
+  cpu_only = {"CUDA_VISIBLE_DEVICES": "", "JAX_PLATFORMS": "cpu", **common}
   resources = {group: PythonProcess(env=dict(cpu_only)) for group in GROUPS}
   if learner_device:
-    resources["learner"] = PythonProcess(env={"XLA_PYTHON_CLIENT_PREALLOCATE": "false",
-                                              stopping.NODE_ENV: "1"})
+    resources["learner"] = PythonProcess(env=dict(common))
   return resources
 
 
-def launch(program: lp.Program, run_dir: str) -> dict:
+def launch(program: lp.Program, run_dir: str, loopback_library: Optional[str] = None) -> dict:
   """Starts the program with local processes, each node's output in
-  `<run_dir>/nodes/<group>/<index>`; returns {'actor/0': subprocess.Popen, ...}.
+  `<run_dir>/nodes/<group>/<index>`; returns {'actor/0': subprocess.Popen, ...}. The nodes'
+  servers listen on loopback only when `loopback_library` is given (`loopback.library()`).
 
   Launchpad's own signal handling stays out of this process: its SIGINT/SIGTERM handlers print
   (and die on a closed stdout), and its stop ends in a SIGKILL of the whole runtime, launcher
@@ -170,7 +174,8 @@ def launch(program: lp.Program, run_dir: str) -> dict:
   # Launchpad prints where each log goes; the launcher says it in one line.
   with stopping.blocked_sigint(), contextlib.redirect_stdout(io.StringIO()):
     manager = lp.launch(program, launch_type=lp.LaunchType.LOCAL_MULTI_PROCESSING,
-                        terminal="output_to_files", local_resources=local_resources())
+                        terminal="output_to_files",
+                          local_resources=local_resources(loopback_library=loopback_library))
   atexit.unregister(manager.wait)  # the launcher waits for (and reaps) the nodes itself
   return {name: process for name, processes in manager._active_workers.items()
           for process in processes}

@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 
-from bangbang_acme import checkpoint, nodes
+from bangbang_acme import checkpoint, loopback, nodes
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.runs import prepare_run_dir
 from bangbang_acme.progress import Progress
@@ -217,10 +217,15 @@ def describe_resume(config: ExperimentConfig, run_dir: str, saved) -> list:
 
 
 def run(config: ExperimentConfig, run_dir: str, *, num_actors: int, resume: bool = False,
-        checkpoint_minutes: float = 10.0, stop: StopRequest = None) -> int:
+        checkpoint_minutes: float = 10.0, stop: StopRequest = None,
+        bind_all_interfaces: bool = False) -> int:
+  """Runs the program to its step limit or a stop; returns the exit code. The nodes' servers
+  listen on loopback only (bangbang_acme.loopback), unless `bind_all_interfaces`."""
   if sys.version_info[:2] != (3, 10):
     raise ImportError("the distributed program needs Launchpad, which exists for Python 3.10 "
                       "only: run it from the venv that `make setup` creates")
+  # Before anything is written: a missing compiler is an error that leaves the run as it was.
+  loopback_library = None if bind_all_interfaces else loopback.library()
   stop = stop or StopRequest.install()
   saved = prepare_run_dir(config, run_dir, resume)
   run_dir = os.path.abspath(run_dir)
@@ -235,7 +240,7 @@ def run(config: ExperimentConfig, run_dir: str, *, num_actors: int, resume: bool
   program = distributed.make_program(config, run_dir, num_actors=num_actors, resume=resume,
                                      checkpoint_minutes=checkpoint_minutes)
   _say(f"run directory {run_dir}; node logs in {log_dir}/<group>/<index>")
-  processes = distributed.launch(program, run_dir)
+  processes = distributed.launch(program, run_dir, loopback_library=loopback_library)
   supervisor = Supervisor(processes, stop)
   done = threading.Event()
   progress = threading.Thread(target=_show_progress, args=(config, run_dir, done), daemon=True)

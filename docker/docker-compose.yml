@@ -1,5 +1,5 @@
-# Distributed training in one container (Launchpad's local_mp binds its nodes on localhost, so
-# every node runs here), TensorBoard in a second one, the run directory a volume of both.
+# Distributed training in one container (the nodes talk over its localhost, so every node
+# runs here), TensorBoard in a second one, the run directory a volume of both.
 #   docker compose -f docker/docker-compose.yml up --build
 #   open http://localhost:6006
 services:

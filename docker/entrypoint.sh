@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The training container's entrypoint: the distributed program (all nodes in this container;
-# Launchpad binds them on localhost), run directory under $RUN_ROOT (a volume), --resume when
+# they listen on its localhost), run directory under $RUN_ROOT (a volume), --resume when
 # that run already exists, so a restarted container continues instead of failing.
 set -euo pipefail
 RUN_ROOT="${RUN_ROOT:-/runs}"

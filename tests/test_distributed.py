@@ -6,6 +6,7 @@ saved.
 """
 import csv
 import glob
+import ipaddress
 import json
 import os
 import re
@@ -97,6 +98,17 @@ def session_processes(session):
   return left
 
 
+def listening(pids):
+  """{pid: [(ip, port), ...]}: the TCP sockets each process listens on."""
+  return {pid: [c.laddr[:2] for c in psutil.Process(pid).net_connections("tcp")
+                if c.status == psutil.CONN_LISTEN] for pid in pids}
+
+
+def is_loopback(ip):
+  address = ipaddress.ip_address(ip.split("%")[0])
+  return (getattr(address, "ipv4_mapped", None) or address).is_loopback
+
+
 def learner_stepped(run_dir):
   learner_csv = os.path.join(run_dir, "logs", "learner.csv")
   return all_nodes_up(run_dir) and os.path.exists(learner_csv) and len(rows(learner_csv)) > 2
@@ -153,6 +165,10 @@ def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):
   wait_for(lambda: all_nodes_up(run_dir) and os.path.exists(learner_csv) and rows(learner_csv),
            300, "the learner's first step")
   pids = node_pids(run_dir)
+  # Every node's servers (Reverb, Courier) listen on loopback only (bangbang_acme/loopback.c).
+  sockets = listening(pids.values())
+  assert all(sockets[pids[name]] for name in ("replay/0", "counter/0", "learner/0")), sockets
+  assert all(is_loopback(ip) for addresses in sockets.values() for ip, _ in addresses), sockets
   process.send_signal(signal.SIGINT)
   stopped_at = time.time()
   _, stderr = process.communicate(timeout=60)

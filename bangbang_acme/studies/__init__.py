@@ -67,6 +67,13 @@ def parse_args(argv=None):
 
 def main(argv=None) -> int:
   args = parse_args(argv)
+  if argv is None:  # a command line: restart with every run's Reverb server on loopback
+    from bangbang_acme import loopback
+    try:
+      loopback.restart_preloaded()
+    except loopback.LoopbackError as e:
+      print(f"bangbang-study: error: {e}", file=sys.stderr)
+      return 2
   options = base.Options(out=args.out, smoke=args.smoke, seeds=args.seeds, tasks=args.tasks,
                          heads=args.heads, num_env_steps=args.num_env_steps,
                          runner=args.runner, parallel=max(1, args.parallel),
