@@ -7,13 +7,20 @@ config's sizes in this process, as bench/learner.py measures it. The ratio says 
 learner's speed the other nodes take (goal >= 0.85). Each `--variant` is one extra program run
 with those `--set` overrides, e.g. `--variant actor_niceness=0`.
 
+Where the cores go: over the same window it reads each node's CPU time (its pid from the node's
+log, utime + stime from /proc) and prints the cores each group used, what was left idle, and
+the cores the learner used alone.
+
   .venv/bin/python bench/learner_in_program.py [--config configs/cartpole_swingup.toml]
       [--seconds 60] [--variant actor_niceness=0] [--variant mpo.steps_per_update=8]
 """
 import argparse
+import collections
 import csv
+import glob
 import itertools
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -29,7 +36,33 @@ from learner import make_batch, timed  # noqa: E402  (bench/learner.py)
 from throughput import stop_program  # noqa: E402  (bench/throughput.py)
 
 
+def node_pids(run_dir):
+  """{pid: group} from the nodes' logs ("pid N, launcher pid P", stopping.watch_parent)."""
+  pids = {}
+  for path in glob.glob(os.path.join(run_dir, "nodes", "*", "*")):
+    with open(path, errors="replace") as f:
+      found = re.search(r"\] pid (\d+), launcher pid", f.read())
+    if found:
+      pids[int(found.group(1))] = os.path.basename(os.path.dirname(path))
+  return pids
+
+
+def cpu_seconds(pids):
+  """{group: utime + stime seconds} of the given processes (a gone process counts 0)."""
+  ticks = os.sysconf("SC_CLK_TCK")
+  used = collections.Counter()
+  for pid, group in pids.items():
+    try:
+      with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+      continue
+    used[group] += (int(fields[11]) + int(fields[12])) / ticks
+  return used
+
+
 def in_program(config_path, seconds, overrides):
+  """(median SGD steps/s of the window's second half, {group: cores used over the window})."""
   run_dir = os.path.join(tempfile.mkdtemp(), "run")
   command = [sys.executable, "launch/run_distributed.py", "--config", config_path,
              "--num_actors", "2", "--run_dir", run_dir, "--eval_episodes", "0"]
@@ -44,14 +77,18 @@ def in_program(config_path, seconds, overrides):
       if time.time() > deadline or process.poll() is not None:
         raise RuntimeError(f"the program did not start; see {run_dir}/nodes")
       time.sleep(1)
+    pids = node_pids(run_dir)
+    before, start = cpu_seconds(pids), time.time()
     time.sleep(seconds)
+    after, wall = cpu_seconds(pids), time.time() - start
     with open(path, newline="") as f:
       rows = list(csv.DictReader(f))
   finally:
     stop_program(process)
   rates = [float(r["learner/sgd_steps_per_second"]) for r in rows[len(rows) // 2:]
            if r["learner/sgd_steps_per_second"] not in ("", "nan")]
-  return statistics.median(rates)
+  cores = {group: (after[group] - before[group]) / wall for group in sorted(after)}
+  return statistics.median(rates), cores
 
 
 def alone(config):
@@ -70,7 +107,10 @@ def alone(config):
   def step():
     learner.step()
     jax.block_until_ready(learner.state.policy_params)
-  return timed(step, max(10, 40 // k)) * k
+  step()  # compile
+  cpu, start = time.process_time(), time.perf_counter()
+  rate = timed(step, max(10, 40 // k)) * k
+  return rate, (time.process_time() - cpu) / (time.perf_counter() - start)
 
 
 def main():
@@ -87,10 +127,13 @@ def main():
   for variant in [""] + args.variant:
     overrides = [v for v in variant.split(",") if v]
     config = load_config(args.config, overrides)
-    inside = in_program(args.config, args.seconds, overrides)
-    by_itself = alone(config)
+    inside, cores = in_program(args.config, args.seconds, overrides)
+    by_itself, alone_cores = alone(config)
     print(f"{variant or '(defaults)':>40} {inside:11.2f} {by_itself:7.2f} "
           f"{inside / by_itself:6.2f}", flush=True)
+    idle = (os.cpu_count() or 1) - sum(cores.values())
+    print(" " * 8 + "cores: " + ", ".join(f"{g} {c:.2f}" for g, c in cores.items())
+          + f", idle {idle:.2f} (of {os.cpu_count()}); alone: {alone_cores:.2f}", flush=True)
   print("columns: SGD steps/s (a fused step of K counts K)")
 
 
