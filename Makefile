@@ -17,11 +17,12 @@ train: setup
 train-local: setup
 	.venv/bin/bangbang-train --config configs/cartpole_swingup.toml $(ARGS)
 
-## The default suite (~minutes on 2 cores). CI runs exactly this.
+## The default suite (under 10 minutes on 2 cores): everything but the tests marked slow.
 test: setup
 	$(PY) -m pytest -q tests $(PYTEST_ARGS)
 
-## Also the slow tests (long learning checks).
+## Also the slow tests (more fault paths of the program, study smokes, the start-up sweep).
+## CI runs exactly this.
 test-all: setup
 	$(PY) -m pytest -q tests --runslow $(PYTEST_ARGS)
 

@@ -27,6 +27,7 @@ def rows(path):
     return list(csv.DictReader(f))
 
 
+@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
 def test_run_resume_and_corrupt_checkpoint(tmp_path):
   run_dir = str(tmp_path / "run")
   out = run("--run_dir", run_dir, "--num_env_steps", "2000")

@@ -78,6 +78,7 @@ def test_histograms_smoke(out):
   assert "share \\|a\\| > 0.9" in table
 
 
+@pytest.mark.slow  # ~20 s; CI runs it (make test-all)
 def test_disturbances_smoke(out):
   study("disturbances", *SMOKE, "--out", out, "--episodes", "2")
   directory, results, table = outputs(out, "disturbances")
@@ -103,6 +104,7 @@ def test_physics_smoke(out):
   assert "| task | head | none | pole_mass | pole_length | slider_damping |" in table
 
 
+@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
 def test_penalties_smoke(out):
   study("penalties", *SMOKE, "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "penalties")
@@ -130,6 +132,7 @@ def test_penalty_bookkeeping_matches_the_wrappers():
   assert loss == pytest.approx(learning_curves.penalty(options, actions))
 
 
+@pytest.mark.slow  # ~20 s; CI runs it (make test-all)
 def test_sparse_smoke(out):
   study("sparse", *SMOKE, "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "sparse")
@@ -142,6 +145,7 @@ def test_sparse_smoke(out):
   assert min(results["cartpole sparse/bang_bang"]["final"]) >= 0  # sparse rewards are in [0, 1]
 
 
+@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
 def test_pendulum_smoke(out):
   study("pendulum", "--smoke", "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "pendulum")
@@ -159,6 +163,7 @@ def test_pendulum_smoke(out):
   assert "| ME | value iteration |" in table
 
 
+@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
 def test_pointmass_smoke(out):
   from bangbang_acme.environments import pointmass
   study("pointmass", "--smoke", "--heads", "bang_bang", "--out", out)
@@ -237,6 +242,7 @@ def test_video(out):
   assert missing.returncode == 2 and "not a run directory" in missing.stderr
 
 
+@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
 def test_interrupted_study_continues(out, interrupted):
   """Ctrl-C during training: exit 130 and the run's checkpoint; the same command again resumes
   that run (it does not start over) and finishes the study."""
