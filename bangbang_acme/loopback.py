@@ -84,10 +84,10 @@ def restart_preloaded(bind_all_interfaces: bool = False):
   path = library()
   if path in os.environ.get("LD_PRELOAD", "").split():
     return
-  script = sys.argv[0] if sys.argv else ""
-  if not os.path.isfile(script):
+  if not (sys.argv and os.path.isfile(sys.argv[0])):
     return
   sys.stdout.flush()
   sys.stderr.flush()
-  os.execve(sys.executable, [sys.executable, script, *sys.argv[1:]],
+  # orig_argv: the interpreter's own options too (-u, -X ...), and `-m module` as given.
+  os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]],
             dict(os.environ, **preload_env(path)))
