@@ -56,8 +56,11 @@ def library() -> str:
     raise LoopbackError(f"cannot write the loopback library into {cache_dir()} ({e}): set "
                         f"XDG_CACHE_HOME to a writable folder, or {WHAT_TO_DO}") from None
   try:
-    built = subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-o", partial, SOURCE, "-ldl"],
-                           capture_output=True, text=True)
+    try:
+      built = subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-o", partial, SOURCE, "-ldl"],
+                             capture_output=True, text=True)
+    except OSError as e:  # e.g. $CC names a compiler that is not installed
+      raise LoopbackError(f"cannot run the C compiler {compiler!r} ({e}): {WHAT_TO_DO}") from None
     if built.returncode != 0:
       raise LoopbackError(f"{compiler} could not build {SOURCE}:\n{built.stderr[-2000:]}\n"
                           f"Fix the compiler, or {WHAT_TO_DO}")

@@ -174,6 +174,20 @@ def log(label: str, message: str):
     pass
 
 
+def node_pids(log_dir: str) -> dict:
+  """{'actor/0': pid, ...} of the nodes whose log in `log_dir/<group>/<index>` has the line that
+  `watch_parent` writes at start ("pid N, launcher pid P")."""
+  import glob
+  import re
+  pids = {}
+  for path in glob.glob(os.path.join(log_dir, "*", "*")):
+    with open(path, errors="replace") as f:
+      found = re.search(r"\] pid (\d+), launcher pid", f.read())
+    if found:
+      pids[os.path.relpath(path, log_dir)] = int(found.group(1))
+  return pids
+
+
 def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
   """Stops this process when its parent (the launcher) is gone, e.g. after a SIGKILL of the
   launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the

@@ -17,10 +17,8 @@ the cores the learner used alone.
 import argparse
 import collections
 import csv
-import glob
 import itertools
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -34,17 +32,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "bench"))
 from learner import make_batch, timed  # noqa: E402  (bench/learner.py)
 from throughput import stop_program  # noqa: E402  (bench/throughput.py)
-
-
-def node_pids(run_dir):
-  """{pid: group} from the nodes' logs ("pid N, launcher pid P", stopping.watch_parent)."""
-  pids = {}
-  for path in glob.glob(os.path.join(run_dir, "nodes", "*", "*")):
-    with open(path, errors="replace") as f:
-      found = re.search(r"\] pid (\d+), launcher pid", f.read())
-    if found:
-      pids[int(found.group(1))] = os.path.basename(os.path.dirname(path))
-  return pids
 
 
 def cpu_seconds(pids):
@@ -77,7 +64,9 @@ def in_program(config_path, seconds, overrides):
       if time.time() > deadline or process.poll() is not None:
         raise RuntimeError(f"the program did not start; see {run_dir}/nodes")
       time.sleep(1)
-    pids = node_pids(run_dir)
+    from bangbang_acme.stopping import node_pids
+    pids = {pid: name.split("/")[0]
+            for name, pid in node_pids(os.path.join(run_dir, "nodes")).items()}
     before, start = cpu_seconds(pids), time.time()
     time.sleep(seconds)
     after, wall = cpu_seconds(pids), time.time() - start

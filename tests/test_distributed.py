@@ -18,7 +18,7 @@ import time
 import psutil
 import pytest
 
-from bangbang_acme import checkpoint, runs
+from bangbang_acme import checkpoint, runs, stopping
 
 LAUNCH = [sys.executable, "launch/run_distributed.py", "--config", "configs/smoke.toml",
           "--num_actors", "2"]
@@ -46,12 +46,7 @@ def start():
 
 def node_pids(run_dir):
   """{'actor/0': pid, ...} from each node's first log line."""
-  pids = {}
-  for path in glob.glob(os.path.join(run_dir, "nodes", "*", "*")):
-    found = re.search(r"\] pid (\d+),", open(path, errors="replace").read())
-    if found:
-      pids[os.path.relpath(path, os.path.join(run_dir, "nodes"))] = int(found.group(1))
-  return pids
+  return stopping.node_pids(os.path.join(run_dir, "nodes"))
 
 
 def alive(pids):
