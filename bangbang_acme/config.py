@@ -23,6 +23,11 @@ class MPOConfig:
 
   # E-step.
   num_samples: int = 20               # N actions per state from the target policy
+  # A categorical head with at most N joint actions (K^D <= N: bang-bang up to 4 dimensions,
+  # bang-off-bang up to 2) scores all of them instead of N samples: the E-step and the critic's
+  # bootstrap value E_π Q become exact sums weighted by π_target, at K^D/N of the critic's cost.
+  # False (the paper's, configs/paper.toml): always N samples.
+  enumerate_actions: bool = True
   epsilon: float = 0.1                # KL bound of the non-parametric policy (temperature dual)
   # Initial duals as in Acme's TF MPO loss, the one the paper extended (softplus(1) ~ 1.3; we
   # take 1.0). Starting the temperature at 10 cost ~1500 learner steps on cartpole before the

@@ -1,7 +1,8 @@
 """The MPO learner: a `TrainingState`, one pure `sgd_step(state, batch)`, and `Learner`.
 
 Shape key: B sequences per batch, T steps per sequence, S = B·T states, N action samples per
-state, O observation size, D action dimensions.
+state (or a categorical head's J = K^D joint actions, when J <= N and `enumerate_actions`), O
+observation size, D action dimensions.
 
 `Learner` has the interface of Acme's `core.Learner` and `core.VariableSource` (`step`,
 `get_variables`, `save`, `restore`) without importing Acme (whose `core` imports Launchpad); the
@@ -93,16 +94,35 @@ def _critic_on_samples(networks, params, obs, actions):
                                actions)
 
 
+def joint_atom_indices(networks: MPONetworks, config: MPOConfig) -> Optional[np.ndarray]:
+  """[J, D] atom indices of every joint action of a categorical head, J = K^D, when the learner
+  scores all of them (`config.enumerate_actions` and J <= N); else None (sample N)."""
+  if networks.atoms is None or not config.enumerate_actions:
+    return None
+  num_dims, num_atoms = networks.atoms.shape
+  if num_atoms ** num_dims > config.num_samples:
+    return None
+  return np.indices((num_atoms,) * num_dims).reshape(num_dims, -1).T
+
+
+def _all_actions(target_policy, indices, num_states: int):
+  """indices [J, D] -> joint actions [J, S, D] and their log π_target [J, S]."""
+  dims = np.arange(indices.shape[1])[None, :]
+  actions = jnp.asarray(target_policy.atoms)[dims, indices]                       # [J, D]
+  log_prior = jnp.sum(target_policy.log_probs()[:, dims, indices], axis=-1).T     # [J, S]
+  return jnp.broadcast_to(actions[:, None], (indices.shape[0], num_states, indices.shape[1])), \
+      log_prior
+
+
 def critic_targets(networks: MPONetworks, config: MPOConfig, state: TrainingState,
-                   batch: SequenceBatch, log_pi, sampled_q):
+                   batch: SequenceBatch, log_pi, v):
   """[B, T-1] Retrace or n-step targets from the target networks (no gradient).
 
   log_pi [B, T]: the target policy's log-probabilities of the batch's actions (0 where the step
-  is not real); sampled_q [N, S]: the target critic at the target policy's samples at the S
-  flattened states (the first M of them estimate V).
+  is not real); v [S]: E_{a~π_target} Q_target at the S flattened states.
   """
   b, t = batch.reward.shape
-  v = jnp.mean(sampled_q[:config.num_bootstrap_samples], axis=0).reshape(b, t)
+  v = v.reshape(b, t)
   discount = config.discount * batch.discount
   if config.critic_type == "n_step":
     return jax.vmap(critic_lib.n_step_targets)(batch.reward, discount, v, batch.mask)
@@ -122,11 +142,12 @@ def critic_loss(critic_params, networks: MPONetworks, batch: SequenceBatch, targ
 
 
 def policy_loss(policy_params, dual_params, networks: MPONetworks, config: MPOConfig, obs,
-                mask, target_policy, actions, sampled_q):
-  """E-step and M-step at S states. obs [S, O], mask [S], actions [N, S, D], sampled_q [N, S]."""
+                mask, target_policy, actions, sampled_q, log_prior=None):
+  """E-step and M-step at S states. obs [S, O], mask [S], actions [N, S, D], sampled_q [N, S];
+  log_prior [N, S] when the N actions are all of the head's joint actions, else None."""
   online = networks.policy.apply(policy_params, obs)
   duals = jax.tree_util.tree_map(mpo.positive, dual_params)
-  e = mpo.e_step(sampled_q, duals["temperature"], config.epsilon, mask)
+  e = mpo.e_step(sampled_q, duals["temperature"], config.epsilon, mask, log_prior)
   weights, dual_loss = e.weights, e.temperature_loss
   metrics = {"dual/temperature": duals["temperature"], "kl/nonparametric": e.kl_nonparametric}
   if "penalty_temperature" in duals:
@@ -168,23 +189,30 @@ def sgd_step(networks: MPONetworks, config: MPOConfig, optimizers: Optimizers,
   obs = batch.observation.reshape(b * t, -1)
   mask = batch.mask.reshape(b * t)
 
-  # Target policy and target critic at N samples per state: shared by the E-step and the
-  # critic's bootstrap values.
+  # Target policy and target critic at N samples per state (or at all J joint actions of a
+  # small discrete head): shared by the E-step and the critic's bootstrap values.
   target_policy = networks.policy.apply(state.target_policy_params, obs)
-  actions = _sample(target_policy, sample_key, config.num_samples)               # [N, S, D]
-  sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
+  indices = joint_atom_indices(networks, config)
+  if indices is None:
+    actions, log_prior = _sample(target_policy, sample_key, config.num_samples), None  # [N, S, D]
+    sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
+    v = jnp.mean(sampled_q[:config.num_bootstrap_samples], axis=0)
+  else:
+    actions, log_prior = _all_actions(target_policy, indices, b * t)             # [J, S, D]
+    sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
+    v = jnp.sum(jnp.exp(log_prior) * sampled_q, axis=0)
 
   # Dummy and padding steps hold zero actions, which need not be atoms: keep their NaN out. A
   # real step's NaN (an action that is not an atom of a categorical head) skips the update.
   log_pi = target_policy.log_prob(batch.action.reshape(b * t, -1)).reshape(b, t)
   log_pi = jnp.where(batch.mask > 0, log_pi, 0.0)
-  targets = critic_targets(networks, config, state, batch, log_pi, sampled_q)
+  targets = critic_targets(networks, config, state, batch, log_pi, v)
   (c_loss, q_mean), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
       state.critic_params, networks, batch, targets)
   (_, p_metrics), (p_grads, d_grads) = jax.value_and_grad(
       policy_loss, argnums=(0, 1), has_aux=True)(
           state.policy_params, state.dual_params, networks, config, obs, mask, target_policy,
-          actions, sampled_q)
+          actions, sampled_q, log_prior)
 
   c_updates, critic_opt = optimizers.critic.update(c_grads, state.critic_opt_state)
   p_updates, policy_opt = optimizers.policy.update(p_grads, state.policy_opt_state)

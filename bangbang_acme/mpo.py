@@ -5,6 +5,8 @@ Shape key: N action samples per state, B states, D action dimensions.
 E-step: sample N actions per state from the target policy, score them with the target critic, and
 form the non-parametric policy q(a|s) ∝ π_target(a|s) exp(Q(s, a)/η). On samples its weights are
 softmax(Q/η) over N; the temperature η minimises the dual η·ε + η·mean_B(logsumexp_N(Q/η) − log N).
+A discrete head with few joint actions can instead score all of them (`log_prior` = log π_target):
+the same q and dual, computed exactly.
 
 M-step: fit the online policy to those weighted samples (weighted log-likelihood) under KL
 constraints KL(π_target || π_online) < ε_k, enforced by Lagrange multipliers α_k. For the Gaussian
@@ -52,15 +54,29 @@ class EStep(NamedTuple):
   kl_nonparametric: jax.Array  # [] KL(q || π_target) on samples, ≈ ε at the dual's optimum
 
 
-def e_step(q_values, temperature, epsilon, mask=None) -> EStep:
-  """q_values [N, B] (no gradient flows into them), temperature [] positive, mask [B] or None."""
-  num_samples = q_values.shape[0]
+def e_step(q_values, temperature, epsilon, mask=None, log_prior=None) -> EStep:
+  """q_values [N, B] (no gradient flows into them), temperature [] positive, mask [B] or None.
+
+  log_prior [N, B] or None: None when the N actions are samples of π_target (each then stands
+  for 1/N of its mass); log π_target(a|s) when they are all of a discrete policy's actions, so
+  that the E-step is exact: weights ∝ π_target(a|s) exp(Q/η) and the dual
+  η·ε + η·mean_B(log Σ_N π_target exp(Q/η)).
+  """
   mask = jnp.ones(q_values.shape[1:]) if mask is None else mask
   tempered = jax.lax.stop_gradient(q_values) / temperature
-  logsumexp = jax.scipy.special.logsumexp(tempered, axis=0)                      # [B]
-  loss = temperature * epsilon + temperature * (logsumexp - jnp.log(num_samples))
-  weights = jax.lax.stop_gradient(jax.nn.softmax(tempered, axis=0))
-  kl = jnp.sum(weights * jnp.log(num_samples * weights + 1e-30), axis=0)        # [B]
+  if log_prior is None:
+    num_samples = q_values.shape[0]
+    logsumexp = jax.scipy.special.logsumexp(tempered, axis=0)                    # [B]
+    loss = temperature * epsilon + temperature * (logsumexp - jnp.log(num_samples))
+    weights = jax.lax.stop_gradient(jax.nn.softmax(tempered, axis=0))
+    kl = jnp.sum(weights * jnp.log(num_samples * weights + 1e-30), axis=0)      # [B]
+  else:
+    log_prior = jax.lax.stop_gradient(log_prior)
+    logsumexp = jax.scipy.special.logsumexp(tempered + log_prior, axis=0)        # [B]
+    loss = temperature * epsilon + temperature * logsumexp
+    weights = jax.lax.stop_gradient(jax.nn.softmax(tempered + log_prior, axis=0))
+    # log(q/π_target) = Q/η − logsumexp: finite even where π_target or q is 0.
+    kl = jnp.sum(weights * jax.lax.stop_gradient(tempered - logsumexp), axis=0)   # [B]
   return EStep(weights, masked_mean(loss, mask), masked_mean(kl, mask))
 
 

@@ -3,7 +3,10 @@
 The minimal step is `jax.jit(sgd_step)` on a device-resident batch in a bare loop (no iterator,
 no host transfer, no metrics fetch, no logging); the Learner pulls a host (numpy) batch from an
 iterator, runs the same compiled step and fetches its metrics each call. The fused variant runs
-`steps_per_update` SGD steps under one `lax.scan` per `Learner.step()`. All measured in this run.
+`steps_per_update` SGD steps under one `lax.scan` per `Learner.step()`. For a categorical head
+with at most N joint actions (`mpo.enumerate_actions`, e.g. `--action_size 1`), the `sampled`
+column is the minimal step with N sampled actions instead (`mpo.enumerate_actions=false`, the
+paper's). All measured in this run.
 
 Defaults are the experiment's (batch, sequence length, critic sizes); `--paper` takes the
 paper's (batch 256, critic 512-512-256).
@@ -11,6 +14,7 @@ paper's (batch 256, critic 512-512-256).
   .venv/bin/python bench/learner.py [--paper] [--batch_size 64] [--sequence_length 4] [--steps 20]
 """
 import argparse
+import dataclasses
 import functools
 import itertools
 import time
@@ -66,7 +70,8 @@ def main():
   print(f"jax {jax.__version__} on {jax.devices()[0].platform}; batch {args.batch_size} x "
         f"T={args.sequence_length} ({args.batch_size * args.sequence_length} states x 20 samples), "
         f"obs {args.observation_size}, actions {args.action_size}, critic {critic_sizes}")
-  print(f"{'head':>14} {'minimal':>9} {'Learner':>9} {'ratio':>6} {'fused/step':>11} {'ratio':>6}")
+  print(f"{'head':>14} {'minimal':>9} {'Learner':>9} {'ratio':>6} {'fused/step':>11} {'ratio':>6} "
+        f"{'sampled':>9} {'minimal/sampled':>16}")
   for spec in args.heads.split(","):
     head = PolicyHead.parse(spec)
     networks = make_networks(-np.ones(args.action_size), np.ones(args.action_size),
@@ -75,15 +80,22 @@ def main():
     batch = make_batch(head, args.batch_size, args.sequence_length, args.observation_size,
                        args.action_size, rng)
 
-    optimizers = learning.make_optimizers(config)
-    state = [learning.init_training_state(networks, config, optimizers, jax.random.PRNGKey(0))]
-    step = jax.jit(functools.partial(learning.sgd_step, networks, config, optimizers))
     device_batch = jax.device_put(batch)
 
-    def minimal():
-      state[0], _ = step(state[0], device_batch)
-      jax.block_until_ready(state[0].policy_params)
-    minimal_rate = timed(minimal, args.steps)
+    def minimal_rate_of(config):
+      optimizers = learning.make_optimizers(config)
+      state = [learning.init_training_state(networks, config, optimizers, jax.random.PRNGKey(0))]
+      step = jax.jit(functools.partial(learning.sgd_step, networks, config, optimizers))
+
+      def minimal():
+        state[0], _ = step(state[0], device_batch)
+        jax.block_until_ready(state[0].policy_params)
+      return timed(minimal, args.steps)
+    minimal_rate = minimal_rate_of(config)
+    sampled = "-"
+    if learning.joint_atom_indices(networks, config) is not None:
+      sampled_rate = minimal_rate_of(dataclasses.replace(config, enumerate_actions=False))
+      sampled = f"{sampled_rate:9.2f} {minimal_rate / sampled_rate:16.2f}"
 
     learner = learning.Learner(networks, config, itertools.repeat(batch))
     learner_rate = timed(learner.step, args.steps)
@@ -95,7 +107,7 @@ def main():
     fused = learning.Learner(networks, fused_config, itertools.repeat(stacked))
     fused_rate = timed(fused.step, max(2, args.steps // args.fused)) * args.fused
     print(f"{head.name:>14} {minimal_rate:9.2f} {learner_rate:9.2f} "
-          f"{learner_rate / minimal_rate:6.2f} {fused_rate:11.2f} {fused_rate / minimal_rate:6.2f}")
+          f"{learner_rate / minimal_rate:6.2f} {fused_rate:11.2f} {fused_rate / minimal_rate:6.2f} {sampled}")
   print("columns: SGD steps/s; ratio = Learner / minimal (goal >= 0.9)")
 
 

@@ -38,11 +38,16 @@ def train(head_spec, config, updates):
     obs_key, sample_key = jax.random.split(key)
     obs = jax.random.normal(obs_key, (BATCH, D))
     target = networks.policy.apply(target_params, obs)
-    actions = jax.vmap(target.sample)(jax.random.split(sample_key, config.num_samples))
+    indices = learning.joint_atom_indices(networks, config)
+    if indices is None:
+      actions = jax.vmap(target.sample)(jax.random.split(sample_key, config.num_samples))
+      log_prior = None
+    else:  # all K^D joint actions, weighted by the target policy
+      actions, log_prior = learning._all_actions(target, indices, BATCH)
     q = q_star(obs, actions)
     loss = functools.partial(learning.policy_loss, networks=networks, config=config, obs=obs,
                              mask=jnp.ones(BATCH), target_policy=target, actions=actions,
-                             sampled_q=q)
+                             sampled_q=q, log_prior=log_prior)
     (_, metrics), (g_policy, g_duals) = jax.value_and_grad(
         lambda p, d: loss(p, d), argnums=(0, 1), has_aux=True)(policy_params, duals)
     updates, policy_opt = optimizers.policy.update(g_policy, policy_opt)
@@ -73,9 +78,13 @@ def prob_of_right_extreme(policy, obs):
 FAST = dict(policy_learning_rate=3e-3, dual_learning_rate=3e-2)
 
 
-@pytest.mark.parametrize("head", ["bang_bang", "bang_off_bang", "categorical:5"])
-def test_categorical_heads_converge_to_bang_bang(head):
-  config = MPOConfig(**FAST)  # the paper's ε = 0.1 per dimension
+@pytest.mark.parametrize("head,enumerate_actions", [
+    ("bang_bang", True), ("bang_bang", False), ("bang_off_bang", False),
+    ("categorical:5", False)])
+def test_categorical_heads_converge_to_bang_bang(head, enumerate_actions):
+  # The paper's ε = 0.1 per dimension. Bang-bang's 2^3 joint actions are scored exactly by
+  # default (the others have more than N = 20), or sampled as in the paper.
+  config = MPOConfig(**FAST, enumerate_actions=enumerate_actions)
   policy, obs, kls = train(head, config, UPDATES)
   assert float(jnp.mean(prob_of_right_extreme(policy, obs))) > 0.95
   per_update = np.array([k["kl/categorical"] for k in kls])

@@ -18,8 +18,9 @@ B, T, O, D = 8, 4, 3, 2
 def make(head, **config):
   networks = make_networks(-np.ones(D), np.ones(D), O, PolicyHead.parse(head),
                            policy_layer_sizes=(32, 32), critic_layer_sizes=(32, 32))
-  return networks, MPOConfig(batch_size=B, sequence_length=T, num_samples=8,
-                             num_bootstrap_samples=8, **config)
+  config = {"batch_size": B, "sequence_length": T, "num_samples": 8, "num_bootstrap_samples": 8,
+            **config}
+  return networks, MPOConfig(**config)
 
 
 def fixed_batch(head, seed=0):
@@ -238,3 +239,68 @@ def test_critic_clips_actions_to_the_bounds_only_when_asked(clip):
     np.testing.assert_allclose(q_in, q_out)
   else:
     assert np.all(np.abs(q_in[:2] - q_out[:2]) > 1e-6)
+
+
+@pytest.mark.parametrize("head,num_dims,num_samples,joint", [
+    ("bang_bang", 2, 8, 4), ("bang_bang", 3, 8, 8), ("bang_bang", 4, 8, None),
+    ("bang_off_bang", 2, 8, None), ("bang_off_bang", 2, 9, 9), ("categorical:5", 1, 20, 5),
+    ("gaussian", 1, 20, None)])
+def test_all_joint_actions_are_scored_only_when_there_are_few(head, num_dims, num_samples, joint):
+  networks = make_networks(-np.ones(num_dims), np.ones(num_dims), O, PolicyHead.parse(head),
+                           policy_layer_sizes=(8,), critic_layer_sizes=(8,))
+  config = MPOConfig(num_samples=num_samples, num_bootstrap_samples=num_samples)
+  indices = learning.joint_atom_indices(networks, config)
+  if joint is None:
+    assert indices is None
+    return
+  k = PolicyHead.parse(head).num_atoms
+  assert indices.shape == (joint, num_dims) and len({tuple(r) for r in indices}) == joint
+  assert indices.min() == 0 and indices.max() == k - 1
+  off = MPOConfig(num_samples=num_samples, num_bootstrap_samples=num_samples,
+                  enumerate_actions=False)
+  assert learning.joint_atom_indices(networks, off) is None
+
+
+def test_all_joint_actions_carry_the_target_policys_probabilities():
+  networks, config = make("bang_off_bang", num_samples=9, num_bootstrap_samples=9)
+  params, _ = networks.init(jax.random.PRNGKey(0))
+  obs = jax.random.normal(jax.random.PRNGKey(1), (5, O)) * 3.0
+  policy = networks.policy.apply(params, obs)
+  indices = learning.joint_atom_indices(networks, config)
+  actions, log_prior = learning._all_actions(policy, indices, 5)
+  assert actions.shape == (9, 5, D) and log_prior.shape == (9, 5)
+  probs = np.asarray(policy.probs())                                 # [S, D, K]
+  for j, (i0, i1) in enumerate(indices):
+    np.testing.assert_allclose(actions[j, 0], networks.atoms[[0, 1], [i0, i1]])
+    np.testing.assert_allclose(np.exp(log_prior[j]), probs[:, 0, i0] * probs[:, 1, i1],
+                               rtol=1e-5)
+  np.testing.assert_allclose(np.exp(log_prior).sum(0), 1.0, rtol=1e-5)
+  np.testing.assert_allclose(log_prior, policy.log_prob(actions), rtol=1e-5)
+
+
+def test_scoring_all_joint_actions_agrees_with_many_samples():
+  # One SGD step from the same state and batch: the exact E-step and bootstrap value (4 joint
+  # actions of bang-bang in 2 dimensions) against 4000 samples of the target policy.
+  batch = fixed_batch("bang_bang")
+  metrics = {}
+  for exact in (True, False):
+    networks, config = make("bang_bang", num_samples=4000, num_bootstrap_samples=4000,
+                            enumerate_actions=exact)
+    assert (learning.joint_atom_indices(networks, config) is not None) == exact
+    optimizers = learning.make_optimizers(config)
+    state = learning.init_training_state(networks, config, optimizers, jax.random.PRNGKey(0))
+    # A target policy far from uniform (p(+1) = 0.12 and 0.88 in the two dimensions), a critic
+    # whose values differ between actions, and a temperature that makes the E-step's weights
+    # far from the target policy's.
+    policy = dict(state.target_policy_params)
+    policy["logits"] = dict(policy["logits"], w=0.0 * policy["logits"]["w"],
+                            b=jnp.array([1.0, -1.0, -1.0, 1.0]))
+    critic = dict(state.target_critic_params)
+    critic["q"] = dict(critic["q"], w=10.0 * critic["q"]["w"])
+    state = state._replace(target_policy_params=policy, target_critic_params=critic,
+                           dual_params=dict(state.dual_params, temperature=mpo.raw_for(0.3)))
+    _, metrics[exact] = learning.sgd_step(networks, config, optimizers, state, batch)
+  for name, rtol in (("q/target_mean", 0.02), ("kl/nonparametric", 0.05), ("loss/nll", 0.02)):
+    np.testing.assert_allclose(metrics[True][name], metrics[False][name], rtol=rtol,
+                               err_msg=name)
+  assert float(metrics[True]["kl/nonparametric"]) > 0.05  # the weights moved off the prior

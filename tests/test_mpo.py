@@ -34,6 +34,33 @@ class TestEStep(chex.TestCase):
     np.testing.assert_allclose(ours.weights, weights, rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(ours.temperature_loss, jnp.mean(loss), rtol=1e-5)
 
+  @chex.variants(with_jit=True, without_jit=True)
+  def test_exact_hand_computed(self):
+    # All of a discrete policy's actions: π_target = (0.2, 0.8), Q = (1, 0), η = 1, ε = 0.1:
+    #   weights ∝ π·exp(Q) = (0.2e, 0.8) -> (0.4046097, 0.5953903)
+    #   loss = η ε + η ln(0.2e + 0.8) = 0.1 + 0.2953945 = 0.3953945
+    #   KL(q || π_target) = 0.4046097 ln(0.4046097/0.2) + 0.5953903 ln(0.5953903/0.8) = 0.1092151
+    q = jnp.array([[1.0], [0.0]])
+    log_prior = jnp.log(jnp.array([[0.2], [0.8]]))
+    out = self.variant(lambda q, lp: mpo.e_step(q, 1.0, 0.1, log_prior=lp))(q, log_prior)
+    np.testing.assert_allclose(out.weights[:, 0], [0.4046097, 0.5953903], rtol=1e-5)
+    np.testing.assert_allclose(out.temperature_loss, 0.3953945, rtol=1e-5)
+    np.testing.assert_allclose(out.kl_nonparametric, 0.1092151, rtol=1e-4)
+
+  def test_exact_with_a_uniform_prior_is_the_sampled_e_step(self):
+    # N samples stand for 1/N of the mass each: the exact E-step over N equally likely actions.
+    q = jax.random.normal(jax.random.PRNGKey(3), (6, 10)) * 3.0
+    sampled = mpo.e_step(q, 0.7, 0.1)
+    exact = mpo.e_step(q, 0.7, 0.1, log_prior=jnp.full(q.shape, -np.log(6.0)))
+    for a, b in zip(sampled, exact):
+      np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+
+  def test_exact_kl_is_finite_where_the_prior_is_zero(self):
+    q = jnp.array([[1.0], [5.0]])
+    out = mpo.e_step(q, 1.0, 0.1, log_prior=jnp.array([[0.0], [-jnp.inf]]))
+    np.testing.assert_allclose(out.weights[:, 0], [1.0, 0.0])
+    np.testing.assert_allclose(out.kl_nonparametric, 0.0, atol=1e-6)
+
   def test_mask_excludes_states(self):
     q = jax.random.normal(jax.random.PRNGKey(1), (8, 6))
     masked = mpo.e_step(q, 1.0, 0.1, mask=jnp.array([1, 1, 1, 0, 0, 0.0]))
