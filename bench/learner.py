@@ -6,12 +6,14 @@ iterator, runs the same compiled step and fetches its metrics each call. The fus
 `steps_per_update` SGD steps under one `lax.scan` per `Learner.step()`. For a categorical head
 with at most N joint actions (`mpo.enumerate_actions`, e.g. `--action_size 1`), the `sampled`
 column is the minimal step with N sampled actions instead (`mpo.enumerate_actions=false`, the
-paper's). All measured in this run.
+paper's). All measured in this run, in alternating blocks of `--steps` SGD steps (`--repeats`
+rounds): this machine's speed drifts within minutes, so a ratio pairs the blocks of one round.
 
 Defaults are the experiment's (batch, sequence length, critic sizes); `--paper` takes the
 paper's (batch 256, critic 512-512-256).
 
-  .venv/bin/python bench/learner.py [--paper] [--batch_size 64] [--sequence_length 4] [--steps 20]
+  .venv/bin/python bench/learner.py [--paper] [--batch_size 64] [--sequence_length 4] [--steps 40]
+      [--repeats 5] [--observation_size 5 --action_size 1]
 """
 import argparse
 import dataclasses
@@ -40,13 +42,29 @@ def make_batch(head, batch_size, t, obs_size, act_size, rng, leading=()):
                                 f32(np.full(shape, -1.0)), f32(np.ones(shape)))
 
 
-def timed(fn, steps):
-  fn()  # compile and warm up
-  fn()
-  start = time.perf_counter()
-  for _ in range(steps):
+def alternating_rates(runs: dict, steps: int, repeats: int) -> dict:
+  """runs: name -> (fn, SGD steps per call, state getter). Times `steps` SGD steps of each in
+  turn, `repeats` rounds, waiting for the device at each block's end (a Learner dispatches
+  without waiting). Returns name -> [SGD/s per round], so a ratio can pair the blocks of one
+  round: this machine's speed drifts within a run."""
+  for fn, _, state in runs.values():  # compile and warm up
     fn()
-  return steps / (time.perf_counter() - start)
+    fn()
+    jax.block_until_ready(state())
+  rates = {name: [] for name in runs}
+  for _ in range(repeats):
+    for name, (fn, per_call, state) in runs.items():
+      calls = max(2, steps // per_call)
+      start = time.perf_counter()
+      for _ in range(calls):
+        fn()
+      jax.block_until_ready(state())
+      rates[name].append(calls * per_call / (time.perf_counter() - start))
+  return rates
+
+
+def median_ratio(a, b):
+  return float(np.median(np.asarray(a) / np.asarray(b)))
 
 
 def main():
@@ -61,7 +79,10 @@ def main():
   parser.add_argument("--observation_size", type=int, default=24)  # walker walk
   parser.add_argument("--action_size", type=int, default=6)
   parser.add_argument("--fused", type=int, default=8, help="steps per lax.scan in the fused run")
-  parser.add_argument("--steps", type=int, default=20)
+  parser.add_argument("--steps", type=int, default=40, help="SGD steps per timed block")
+  parser.add_argument("--repeats", type=int, default=5,
+                      help="rounds of alternating blocks; rates are medians over rounds and "
+                      "ratios medians of the rounds' ratios")
   args = parser.parse_args()
   if args.paper:
     args.batch_size, args.critic_layer_sizes = 256, "512,512,256"
@@ -82,7 +103,7 @@ def main():
 
     device_batch = jax.device_put(batch)
 
-    def minimal_rate_of(config):
+    def minimal_run(config):
       optimizers = learning.make_optimizers(config)
       state = [learning.init_training_state(networks, config, optimizers, jax.random.PRNGKey(0))]
       step = jax.jit(functools.partial(learning.sgd_step, networks, config, optimizers))
@@ -90,25 +111,29 @@ def main():
       def minimal():
         state[0], _ = step(state[0], device_batch)
         jax.block_until_ready(state[0].policy_params)
-      return timed(minimal, args.steps)
-    minimal_rate = minimal_rate_of(config)
-    sampled = "-"
-    if learning.joint_atom_indices(networks, config) is not None:
-      sampled_rate = minimal_rate_of(dataclasses.replace(config, enumerate_actions=False))
-      sampled = f"{sampled_rate:9.2f} {minimal_rate / sampled_rate:16.2f}"
+      return minimal, 1, lambda: state[0].policy_params
 
+    runs = {"minimal": minimal_run(config)}
     learner = learning.Learner(networks, config, itertools.repeat(batch))
-    learner_rate = timed(learner.step, args.steps)
-
+    runs["learner"] = (learner.step, 1, lambda: learner.state.policy_params)
     fused_config = MPOConfig(batch_size=args.batch_size, sequence_length=args.sequence_length,
                              steps_per_update=args.fused)
     stacked = make_batch(head, args.batch_size, args.sequence_length, args.observation_size,
                          args.action_size, rng, leading=(args.fused,))
     fused = learning.Learner(networks, fused_config, itertools.repeat(stacked))
-    fused_rate = timed(fused.step, max(2, args.steps // args.fused)) * args.fused
-    print(f"{head.name:>14} {minimal_rate:9.2f} {learner_rate:9.2f} "
-          f"{learner_rate / minimal_rate:6.2f} {fused_rate:11.2f} {fused_rate / minimal_rate:6.2f} {sampled}")
-  print("columns: SGD steps/s; ratio = Learner / minimal (goal >= 0.9)")
+    runs["fused"] = (fused.step, args.fused, lambda: fused.state.policy_params)
+    enumerates = learning.joint_atom_indices(networks, config) is not None
+    if enumerates:
+      runs["sampled"] = minimal_run(dataclasses.replace(config, enumerate_actions=False))
+    rates = alternating_rates(runs, args.steps, args.repeats)
+    median = {name: float(np.median(r)) for name, r in rates.items()}
+    sampled = (f"{median['sampled']:9.2f} {median_ratio(rates['minimal'], rates['sampled']):16.2f}"
+               if enumerates else "-")
+    print(f"{head.name:>14} {median['minimal']:9.2f} {median['learner']:9.2f} "
+          f"{median_ratio(rates['learner'], rates['minimal']):6.2f} {median['fused']:11.2f} "
+          f"{median_ratio(rates['fused'], rates['minimal']):6.2f} {sampled}")
+  print(f"columns: SGD steps/s, medians over {args.repeats} rounds of alternating {args.steps}-step "
+        "blocks; ratio = Learner / minimal in the same round (goal >= 0.9)")
 
 
 if __name__ == "__main__":
