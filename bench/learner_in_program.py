@@ -30,7 +30,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "bench"))
-from learner import make_batch, timed  # noqa: E402  (bench/learner.py)
+from learner import alternating_rates, make_batch  # noqa: E402  (bench/learner.py)
 from throughput import stop_program  # noqa: E402  (bench/throughput.py)
 
 
@@ -98,8 +98,9 @@ def alone(config):
     jax.block_until_ready(learner.state.policy_params)
   step()  # compile
   cpu, start = time.process_time(), time.perf_counter()
-  rate = timed(step, max(10, 40 // k)) * k
-  return rate, (time.process_time() - cpu) / (time.perf_counter() - start)
+  rates = alternating_rates({"learner": (step, k, lambda: learner.state.policy_params)},
+                            steps=max(10, 40 // k) * k, repeats=1)
+  return rates["learner"][0], (time.process_time() - cpu) / (time.perf_counter() - start)
 
 
 def main():

@@ -1,11 +1,13 @@
 """bench/learning.py --smoke: two real runs one after another, their table, CSVs and figure;
-bench/ablations.py's variants and table."""
+bench/ablations.py's variants and table; every bench script imports and parses its flags."""
 import argparse
 import csv
 import math
 import os
 import subprocess
 import sys
+
+import pytest
 
 
 def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
@@ -100,3 +102,13 @@ def test_summary_of_given_curves_first_reaching_lowest_after_and_final_over_best
   assert row["final_over_best"] == 790.0 / 810.0
   never, = learning.summarise([dict(result, evaluations=result["evaluations"][:1])], [700])
   assert math.isnan(never["lowest_after_700"]) and never["final_over_best"] == 1.0
+
+
+@pytest.mark.parametrize("script", ["learner", "actor", "throughput", "learner_in_program",
+                                    "ablations"])
+def test_every_bench_script_imports_and_parses(script):
+  # The benchmarks share helpers (bench/learner.py's); a renamed one breaks the others at import.
+  done = subprocess.run([sys.executable, f"bench/{script}.py", "--help"], capture_output=True,
+                        text=True, timeout=120)
+  assert done.returncode == 0, done.stderr[-2000:]
+  assert "usage:" in done.stdout
