@@ -110,8 +110,8 @@ def _all_actions(target_policy, indices, num_states: int):
   dims = np.arange(indices.shape[1])[None, :]
   actions = jnp.asarray(target_policy.atoms)[dims, indices]                       # [J, D]
   log_prior = jnp.sum(target_policy.log_probs()[:, dims, indices], axis=-1).T     # [J, S]
-  return jnp.broadcast_to(actions[:, None], (indices.shape[0], num_states, indices.shape[1])), \
-      log_prior
+  actions = jnp.broadcast_to(actions[:, None], (indices.shape[0], num_states, indices.shape[1]))
+  return actions, log_prior
 
 
 def critic_targets(networks: MPONetworks, config: MPOConfig, state: TrainingState,
@@ -195,12 +195,11 @@ def sgd_step(networks: MPONetworks, config: MPOConfig, optimizers: Optimizers,
   indices = joint_atom_indices(networks, config)
   if indices is None:
     actions, log_prior = _sample(target_policy, sample_key, config.num_samples), None  # [N, S, D]
-    sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
-    v = jnp.mean(sampled_q[:config.num_bootstrap_samples], axis=0)
   else:
     actions, log_prior = _all_actions(target_policy, indices, b * t)             # [J, S, D]
-    sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
-    v = jnp.sum(jnp.exp(log_prior) * sampled_q, axis=0)
+  sampled_q = _critic_on_samples(networks, state.target_critic_params, obs, actions)
+  v = (jnp.mean(sampled_q[:config.num_bootstrap_samples], axis=0) if log_prior is None
+       else jnp.sum(jnp.exp(log_prior) * sampled_q, axis=0))                    # [S]
 
   # Dummy and padding steps hold zero actions, which need not be atoms: keep their NaN out. A
   # real step's NaN (an action that is not an atom of a categorical head) skips the update.
