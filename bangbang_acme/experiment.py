@@ -104,10 +104,13 @@ def _parse_override(text: str) -> dict:
   key, sep, raw = text.partition("=")
   if not sep:
     raise ValueError(f"override {text!r} is not of the form key=value (e.g. mpo.batch_size=64)")
-  try:
-    value = ast.literal_eval(raw)
-  except (ValueError, SyntaxError):
-    value = raw  # a bare string, e.g. task=walker:walk
+  if raw.strip() in ("true", "false"):  # TOML's booleans, as the config files spell them
+    value = raw.strip() == "true"
+  else:
+    try:
+      value = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+      value = raw  # a bare string, e.g. task=walker:walk
   if isinstance(value, list):
     value = tuple(value)
   nested = value

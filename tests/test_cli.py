@@ -100,3 +100,11 @@ def test_a_config_saved_before_clip_critic_actions_existed_keeps_training_unclip
   assert config_from_dict(saved).network.clip_critic_actions is False
   saved["network"]["clip_critic_actions"] = True
   assert config_from_dict(saved).network.clip_critic_actions is True
+
+
+def test_boolean_overrides_take_the_config_files_spelling():
+  # `--set mpo.enumerate_actions=false` as in configs/paper.toml; Python's False still works.
+  for raw, value in (("false", False), ("true", True), ("False", False)):
+    assert load_config(None, [f"mpo.enumerate_actions={raw}"]).mpo.enumerate_actions is value
+  with pytest.raises(ValueError, match="needs a bool, got 'maybe'"):
+    load_config(None, ["mpo.enumerate_actions=maybe"])
