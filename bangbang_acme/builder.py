@@ -83,7 +83,44 @@ def make_actor(config: ExperimentConfig, networks, variable_source, adder, actor
                       backend=config.actor_backend)
 
 
-def make_evaluator_actor(config: ExperimentConfig, networks, variable_source):
-  return acting.Actor(networks, variable_source, seed=config.seed + EVALUATION_SEED_OFFSET,
-                      evaluation=True, variable_update_period=1,
+def make_evaluator_actor(config: ExperimentConfig, networks, variable_source,
+                         greedy: bool = True):
+  """The evaluator's actor: the policy's mode if `greedy`, else its samples."""
+  return acting.Actor(networks, variable_source,
+                      seed=config.seed + EVALUATION_SEED_OFFSET + (0 if greedy else 1),
+                      evaluation=greedy, variable_update_period=1,
                       backend=config.actor_backend)
+
+
+class _KeepsLastFetch:
+  """A variable source that passes fetches on and keeps the last answer (`last`), so that a
+  second evaluator can act with exactly the parameters the first one fetched."""
+
+  def __init__(self, source):
+    self._source = source
+    self.last = None
+
+  def get_variables(self, names):
+    self.last = dict(zip(names, self._source.get_variables(names)))
+    return [self.last[n] for n in names]
+
+
+class _LastFetchOf:
+  def __init__(self, keeper: _KeepsLastFetch):
+    self._keeper = keeper
+
+  def get_variables(self, names):
+    return [self._keeper.last[n] for n in names]
+
+
+def make_evaluators(config: ExperimentConfig, networks, variable_source) -> dict:
+  """{column prefix: (actor, episodes)} for `loops.evaluation_row`: the greedy policy under
+  '' (return_mean), and, if `config.eval_sampled_episodes`, the sampled one under 'sampled_',
+  acting with the parameters the greedy one fetched last (so both see the same policy)."""
+  keeper = _KeepsLastFetch(variable_source)
+  evaluators = {"": (make_evaluator_actor(config, networks, keeper), config.eval_episodes)}
+  if config.eval_sampled_episodes:
+    evaluators["sampled_"] = (
+        make_evaluator_actor(config, networks, _LastFetchOf(keeper), greedy=False),
+        config.eval_sampled_episodes)
+  return evaluators

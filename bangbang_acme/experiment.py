@@ -42,6 +42,9 @@ class ExperimentConfig:
   num_env_steps: int = 200_000        # agent steps (after action repeat)
   eval_every: int = 10_000            # env steps between evaluations
   eval_episodes: int = 5
+  # Also evaluates the sampled (exploring) policy on this many episodes, beside the greedy one:
+  # the evaluator logs sampled_return_mean / sampled_return_std. 0 = greedy only.
+  eval_sampled_episodes: int = 0
   variable_update_period: int = 100   # actor steps between parameter pulls
   actor_backend: str = "numpy"        # numpy | jax: the actors' policy forward pass
   learner_log_seconds: float = 1.0    # learner metrics, log rows and counts at most this often
@@ -55,8 +58,10 @@ class ExperimentConfig:
     PolicyHead.parse(self.policy)
     if self.actor_backend not in ("numpy", "jax"):
       raise ValueError(f"unknown actor_backend {self.actor_backend!r}; valid: numpy | jax")
-    if self.num_env_steps < 1 or self.eval_every < 1 or self.eval_episodes < 0:
-      raise ValueError("num_env_steps and eval_every must be >= 1, eval_episodes >= 0")
+    if (self.num_env_steps < 1 or self.eval_every < 1 or self.eval_episodes < 0
+        or self.eval_sampled_episodes < 0):
+      raise ValueError("num_env_steps and eval_every must be >= 1, eval_episodes and "
+                       "eval_sampled_episodes >= 0")
     self.replay.rate_limiter_buffer(self.mpo.batch_size)  # raises if the buffer is too small
 
   @property

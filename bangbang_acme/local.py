@@ -82,7 +82,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   iterator = builder.make_iterator(config, address)
   learner = builder.make_learner(config, networks, iterator, logger=logs["learner"])
   actor = builder.make_actor(config, networks, learner, adder)
-  evaluator = builder.make_evaluator_actor(config, networks, learner)
+  evaluators = builder.make_evaluators(config, networks, learner)
   counts = {"env_steps": 0, "episodes": 0, "learner_steps": 0}
   if saved is not None:
     counts.update({k: v for k, v in runs.checkpoint_counts(saved).items() if k in counts})
@@ -136,11 +136,11 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
       due_eval = counts["env_steps"] >= min(next_eval, config.num_env_steps)
       if config.eval_episodes and due_eval:
         learner.publish()
-        evaluator.update(wait=True)
-        last_eval = loops.evaluate(eval_environment, evaluator, config.eval_episodes)
+        returns = loops.evaluation_row(eval_environment, evaluators)
+        last_eval = (returns["return_mean"], returns["return_std"])
         logs["evaluator"].write({
             "env_steps": counts["env_steps"], "learner_steps": counts["learner_steps"],
-            "return_mean": last_eval[0], "return_std": last_eval[1], "time": time.time()})
+            **returns, "time": time.time()})
         next_eval += config.eval_every
       if time.time() - last_ckpt > 60 * checkpoint_minutes:
         save_checkpoint()

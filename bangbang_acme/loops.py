@@ -49,3 +49,15 @@ def evaluate(environment, actor, episodes: int) -> tuple[float, float]:
   """Mean and std of the return over `episodes` episodes of `actor` (not learning)."""
   returns = [run_episode(environment, actor).episode_return for _ in range(episodes)]
   return float(np.mean(returns)), float(np.std(returns))
+
+
+def evaluation_row(environment, evaluators: dict) -> dict:
+  """{prefix + 'return_mean', prefix + 'return_std'} for each {prefix: (actor, episodes)}, in
+  order, each actor updated first (`builder.make_evaluators`: the later ones act with the
+  parameters the first one fetched)."""
+  row = {}
+  for prefix, (actor, episodes) in evaluators.items():
+    actor.update(wait=True)
+    row[prefix + "return_mean"], row[prefix + "return_std"] = evaluate(
+        environment, actor, episodes)
+  return row

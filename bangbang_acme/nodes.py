@@ -285,22 +285,22 @@ class EvaluatorNode:
     self._poll = poll_seconds
     self._environment = builder.make_env(config, builder.EVALUATION_SEED_OFFSET)
     networks = builder.make_networks(config, self._environment)
-    self._actor = builder.make_evaluator_actor(config, networks, variable_source)
+    self._evaluators = builder.make_evaluators(config, networks, variable_source)
     self._logger = RunLogger(run_dir, "evaluator", "env_steps")
 
   def evaluate(self, counts: dict) -> dict:
-    self._actor.update(wait=True)
     try:
-      mean, std = loops.evaluate(self._environment, self._actor, self._config.eval_episodes)
+      returns = loops.evaluation_row(self._environment, self._evaluators)
     except EPISODE_ERRORS as e:
       log("evaluator", f"evaluation dropped: {type(e).__name__}: {e}")
       return {}
     row = {"env_steps": int(counts.get("env_steps", 0)),
-           "learner_steps": int(counts.get("learner_steps", 0)),
-           "return_mean": mean, "return_std": std, "time": time.time()}
+           "learner_steps": int(counts.get("learner_steps", 0)), **returns, "time": time.time()}
     self._logger.write(row)
+    sampled = (f", sampled {row['sampled_return_mean']:.1f} ± {row['sampled_return_std']:.1f}"
+               if "sampled_return_mean" in row else "")
     log("evaluator", f"env steps {row['env_steps']}, learner steps {row['learner_steps']}: "
-        f"return {mean:.1f} ± {std:.1f}")
+        f"return {row['return_mean']:.1f} ± {row['return_std']:.1f}{sampled}")
     return row
 
   def poll(self, next_eval: int) -> int:

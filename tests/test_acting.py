@@ -133,3 +133,48 @@ def test_numpy_samples_follow_the_distribution(head):
   else:
     frequencies = (samples[..., None] == networks.atoms).mean(0)        # [D, K]
     np.testing.assert_allclose(frequencies, reference.probs()[0], atol=0.015)
+
+
+
+class ChangingSource(FakeVariableSource):
+  """Each fetch answers another network's parameters (as a learner that moved on)."""
+
+  def __init__(self, networks):
+    super().__init__(None)
+    self.networks, self.trees = networks, []
+
+  def get_variables(self, names):
+    self.calls += 1
+    self.trees.append(self.networks.init(jax.random.PRNGKey(self.calls))[0])
+    return [self.trees[-1]]
+
+
+@pytest.mark.parametrize("sampled_episodes", [0, 2])
+def test_sampled_evaluator_acts_with_the_greedy_ones_parameters(sampled_episodes):
+  from bangbang_acme import builder, loops
+  from bangbang_acme.experiment import ExperimentConfig
+  config = ExperimentConfig(policy="gaussian", eval_episodes=1,
+                            eval_sampled_episodes=sampled_episodes)
+  environment = builder.make_env(config)
+  networks = builder.make_networks(config, environment)
+  source = ChangingSource(networks)
+  evaluators = builder.make_evaluators(config, networks, source)
+  row = loops.evaluation_row(environment, evaluators)
+  assert source.calls == 2  # one fetch at construction, one per evaluation, both actors' own
+  if not sampled_episodes:
+    assert sorted(row) == ["return_mean", "return_std"]
+    return
+  assert sorted(row) == ["return_mean", "return_std", "sampled_return_mean",
+                         "sampled_return_std"]
+  (greedy, _), (sampled, episodes) = evaluators[""], evaluators["sampled_"]
+  assert episodes == 2
+  obs = np.random.default_rng(0).standard_normal(5).astype(np.float32)
+  reference = NumpyPolicy(networks)
+  means = []
+  for tree in source.trees:
+    reference.set_params(tree)
+    means.append(reference.outputs(obs)[0])
+  assert not np.allclose(means[0], means[1])  # the two fetches differ
+  np.testing.assert_allclose(greedy.select_action(obs), means[1], rtol=1e-5)
+  np.testing.assert_allclose(sampled._numpy.outputs(obs)[0], means[1], rtol=1e-5)
+  assert len({float(sampled.select_action(obs)[0]) for _ in range(5)}) == 5  # it samples

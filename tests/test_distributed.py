@@ -111,7 +111,7 @@ def learner_stepped(run_dir):
 
 def test_step_limited_run_with_two_actors(tmp_path, start):
   run_dir = str(tmp_path / "run")
-  process = start(run_dir, "--num_env_steps", "3000")
+  process = start(run_dir, "--num_env_steps", "3000", "--set", "eval_sampled_episodes=1")
   stdout, stderr = process.communicate(timeout=400)
   assert process.returncode == 0, stderr[-3000:]
   pids = node_pids(run_dir)
@@ -128,6 +128,7 @@ def test_step_limited_run_with_two_actors(tmp_path, start):
   assert rows(os.path.join(run_dir, "logs", "learner.csv"))
   evaluations = rows(os.path.join(run_dir, "logs", "evaluator.csv"))
   assert evaluations and int(evaluations[-1]["env_steps"]) >= 3000
+  assert all(float(e["sampled_return_mean"]) >= 0 for e in evaluations)  # its column is filled
   assert f"done: {final['env_steps']} env steps" in stdout
   # Every node exits 0 after the clean stop (no abort or crash in interpreter teardown), and the
   # launcher says which final checkpoints it found.
@@ -150,6 +151,8 @@ def test_step_limited_run_with_two_actors(tmp_path, start):
   assert resumed.meta["runner"] == "local" and resumed.meta["counts"]["env_steps"] == target
   assert resumed.meta["learner_steps"] > saved.meta["learner_steps"]
   assert counts(run_dir)["env_steps"] == target  # what bangbang-launch --resume counts from
+  # The single-process runner evaluates the sampled policy too (the config it resumed asks so).
+  assert float(rows(os.path.join(run_dir, "logs", "evaluator.csv"))[-1]["sampled_return_mean"]) >= 0
 
 
 def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):
