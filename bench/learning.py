@@ -7,8 +7,11 @@ the return at each evaluation, the env steps and wall-clock seconds (from the co
 to first reach each threshold, the lowest return after the first at or above `--steady`
 (a steady climb stays near it), the final return over the best, learner SGD steps/s and env
 steps/s. It writes `runs.csv`, `evaluations.csv` and `learning.png` (return vs env steps and
-vs seconds, one line per head, ± std shaded) into `--out`. A run whose directory already
-holds a finished run is read, not rerun, so an interrupted benchmark continues where it stopped.
+vs seconds, one line per head, ± std shaded) into `--out`. Runs made with
+`--set eval_sampled_episodes=N` also evaluated their sampled policy: the report adds its
+steady-climb column and curves, and `sampled.png` draws both curves of each run. A run whose
+directory already holds a finished run is read, not rerun, so an interrupted benchmark
+continues where it stopped.
 `--report` trains nothing: it reads the finished runs among --heads x --seeds (per head, the
 seeds it has) and reports them.
 
@@ -72,6 +75,9 @@ def train(args, head: str, seed: int, run_dir: str):
                  for steps, when, ret in zip(evaluator.get("env_steps", ()),
                                              evaluator.get("time", ()),
                                              evaluator.get("return_mean", ()))]
+  # With --set eval_sampled_episodes=N: the sampled policy's return beside the greedy one.
+  for e, sampled in zip(evaluations, evaluator.get("sampled_return_mean", ())):
+    e["sampled_return"] = float(sampled)
   learner = runs.read_log(run_dir, "learner")
   learner_steps = int(learner["learner_steps"][-1]) if learner else 0
   env_steps = max([e["env_steps"] for e in evaluations], default=0)
@@ -110,6 +116,13 @@ def lowest_after(evaluations: list, threshold: float) -> float:
   return math.nan
 
 
+def sampled_evaluations(result: dict) -> list:
+  """The run's evaluations of the sampled policy (`--set eval_sampled_episodes=N`), as
+  evaluations with that return; [] for a run that evaluated the greedy policy only."""
+  return [dict(e, **{"return": e["sampled_return"]}) for e in result["evaluations"]
+          if "sampled_return" in e]
+
+
 def summarise(results: list, thresholds: list, steady: float = 700.0) -> list:
   """Rows of runs.csv: one per run, each threshold's env steps and seconds, the lowest return
   after the first at or above `steady`, and the final return over the best."""
@@ -120,6 +133,7 @@ def summarise(results: list, thresholds: list, steady: float = 700.0) -> list:
     row["final_return"] = r["evaluations"][-1]["return"] if r["evaluations"] else math.nan
     row["best_return"] = max((e["return"] for e in r["evaluations"]), default=math.nan)
     row[f"lowest_after_{steady:g}"] = lowest_after(r["evaluations"], steady)
+    row[f"sampled_lowest_after_{steady:g}"] = lowest_after(sampled_evaluations(r), steady)
     # Only for a positive best: a ratio of a zero or negative return (a penalised task) says
     # nothing, and 0 / 0 would end the report after hours of runs.
     best = row["best_return"]
@@ -134,8 +148,14 @@ def print_report(rows: list, results: list, thresholds: list, steady: float = 70
   for r in results:
     curve = " ".join(f"{e['return']:.0f}" for e in r["evaluations"])
     print(f"{r['head']:>14} seed {r['seed']}: returns {curve}")
+    sampled = sampled_evaluations(r)
+    if sampled:
+      curve = " ".join(f"{e['return']:.0f}" for e in sampled)
+      print(f"{'':>14}  sampled policy: {curve}")
   heads = list(dict.fromkeys(row["head"] for row in rows))
+  with_sampled = any(sampled_evaluations(r) for r in results)
   columns = (["final", "best", "final / best", f"lowest after first ≥ {steady:g}"] +
+             ([f"sampled policy: lowest after first ≥ {steady:g}"] if with_sampled else []) +
              [f"to {t:g}: steps / s" for t in thresholds] + ["SGD/s", "env/s"])
   print("| head | seeds | " + " | ".join(columns) + " |")
   print("|" + " --- |" * (len(columns) + 2))
@@ -144,6 +164,8 @@ def print_report(rows: list, results: list, thresholds: list, steady: float = 70
     cells = [mean_std([m["final_return"] for m in mine]), mean_std([m["best_return"] for m in mine]),
              mean_std([m["final_over_best"] for m in mine], 2),
              mean_std([m[f"lowest_after_{steady:g}"] for m in mine])]
+    if with_sampled:
+      cells.append(mean_std([m[f"sampled_lowest_after_{steady:g}"] for m in mine]))
     for t in thresholds:
       cells.append(mean_std([m[f"steps_to_{t:g}"] for m in mine]) + " / " +
                    mean_std([m[f"seconds_to_{t:g}"] for m in mine]))
@@ -192,9 +214,45 @@ def plot(results: list, path: str, title: str):
   plt.close(fig)
 
 
+def plot_sampled(results: list, path: str, title: str, steady: float) -> bool:
+  """One panel per run that also evaluated its sampled policy: the greedy and the sampled
+  return against env steps, with the steady-climb lines. False (no figure) if none did."""
+  runs = [r for r in results if sampled_evaluations(r)]
+  if not runs:
+    return False
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  columns = min(len(runs), 2)
+  rows = (len(runs) + columns - 1) // columns
+  fig, axes = plt.subplots(rows, columns, figsize=(5.5 * columns, 3.2 * rows), squeeze=False,
+                           sharex=True, sharey=True)
+  for ax, r in zip(axes.flat, runs):
+    steps = [e["env_steps"] for e in r["evaluations"]]
+    ax.plot(steps, [e["return"] for e in r["evaluations"]], label="greedy (mode)")
+    ax.plot(steps, [e["sampled_return"] for e in r["evaluations"]], label="sampled", ls="--")
+    for level in (steady, 600):
+      ax.axhline(level, color="grey", lw=0.6, ls=":")
+    ax.set_title(f"{r['head']} seed {r['seed']}", fontsize=9)
+    ax.grid(alpha=0.3)
+  for ax in axes.flat[len(runs):]:
+    ax.axis("off")
+  for ax in axes[-1]:
+    ax.set_xlabel("env steps")
+  for ax in axes[:, 0]:
+    ax.set_ylabel("evaluation return")
+  axes.flat[0].legend(fontsize=8)
+  fig.suptitle(textwrap.fill(title, 110), fontsize=9)
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+  return True
+
+
 def write_csv(path: str, rows: list):
   with open(path, "w", newline="") as f:
-    writer = csv.DictWriter(f, list(rows[0]))
+    # Every key of every row (runs that evaluated their sampled policy have one more).
+    writer = csv.DictWriter(f, list(dict.fromkeys(k for row in rows for k in row)))
     writer.writeheader()
     writer.writerows(rows)
 
@@ -238,10 +296,12 @@ def main(argv=None):
   write_csv(os.path.join(args.out, "evaluations.csv"),
             [dict(head=r["head"], seed=r["seed"], **e) for r in results for e in r["evaluations"]])
   print_report(rows, results, thresholds, args.steady)
-  plot(results, os.path.join(args.out, "learning.png"),
-       f"{os.path.basename(args.config)}, {args.runner} runner" +
-       (f", {' '.join(args.overrides)}" if args.overrides else ""))
-  print(f"wrote {args.out}/runs.csv, evaluations.csv, learning.png")
+  title = (f"{os.path.basename(args.config)}, {args.runner} runner" +
+           (f", {' '.join(args.overrides)}" if args.overrides else ""))
+  plot(results, os.path.join(args.out, "learning.png"), title)
+  sampled = plot_sampled(results, os.path.join(args.out, "sampled.png"), title, args.steady)
+  print(f"wrote {args.out}/runs.csv, evaluations.csv, learning.png"
+        + (", sampled.png" if sampled else ""))
   return 0
 
 

@@ -12,8 +12,10 @@ import pytest
 
 def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
   out = tmp_path / "bench"
+  # The single-process runner, which evaluates the sampled policy too when asked.
   done = subprocess.run([sys.executable, "bench/learning.py", "--smoke", "--runner", "local",
-                         "--out", str(out)], capture_output=True, text=True, timeout=600)
+                         "--set", "eval_sampled_episodes=1", "--out", str(out)],
+                        capture_output=True, text=True, timeout=600)
   assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
   runs = list(csv.DictReader(open(out / "runs.csv")))
   assert [(r["head"], r["seed"]) for r in runs] == [("gaussian", "0"), ("bang_bang", "0")]
@@ -29,10 +31,14 @@ def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
       steps = run[f"steps_to_{threshold}"]
       assert steps == "nan" or int(float(steps)) in (1000, 2000)
   assert os.path.getsize(out / "learning.png") > 10_000
+  assert all(float(e["sampled_return"]) >= 0 for e in evaluations)
+  assert all(r["sampled_lowest_after_700"] for r in runs)  # a column (nan: 700 never reached)
+  assert os.path.getsize(out / "sampled.png") > 10_000 and "sampled policy:" in done.stdout
   assert "| gaussian | 1 |" in done.stdout and "| bang_bang | 1 |" in done.stdout
   # A second call reads the finished runs back instead of training again.
   again = subprocess.run([sys.executable, "bench/learning.py", "--smoke", "--runner", "local",
-                          "--out", str(out)], capture_output=True, text=True, timeout=120)
+                          "--set", "eval_sampled_episodes=1", "--out", str(out)],
+                         capture_output=True, text=True, timeout=120)
   assert again.returncode == 0 and "run_local.py" not in again.stdout
   assert list(csv.DictReader(open(out / "runs.csv"))) == runs
   # --report reads what is finished and trains nothing, not even the runs that are missing.
@@ -102,6 +108,13 @@ def test_summary_of_given_curves_first_reaching_lowest_after_and_final_over_best
   assert row["final_over_best"] == 790.0 / 810.0
   never, = learning.summarise([dict(result, evaluations=result["evaluations"][:1])], [700])
   assert math.isnan(never["lowest_after_700"]) and never["final_over_best"] == 1.0
+  assert math.isnan(row["sampled_lowest_after_700"])  # greedy evaluations only
+  # With eval_sampled_episodes, the sampled policy's returns get their own steady-climb column.
+  sampled = [500.0, 710.0, 760.0, 700.0, 820.0]
+  both = dict(result, evaluations=[dict(e, sampled_return=r)
+                                   for e, r in zip(result["evaluations"], sampled)])
+  row, = learning.summarise([both], [700], steady=700)
+  assert row["lowest_after_700"] == 650.0 and row["sampled_lowest_after_700"] == 700.0
 
 
 @pytest.mark.parametrize("script", ["learner", "actor", "throughput", "learner_in_program",
