@@ -7,6 +7,10 @@ config's sizes in this process, as bench/learner.py measures it. The ratio says 
 learner's speed the other nodes take (goal >= 0.85). Each `--variant` is one extra program run
 with those `--set` overrides, e.g. `--variant actor_niceness=0`.
 
+From replay: the same learner fed by the Reverb dataset over gRPC from a filled table, with no
+actors and no rate limiter (the server in a process of its own, as in the program), so the
+step's data path is paid and nothing else runs: the part of the gap the data path explains.
+
 Where the cores go: over the same window it reads each node's CPU time (its pid from the node's
 log, utime + stime from /proc) and prints the cores each group used, what was left idle, and
 the cores the learner used alone.
@@ -103,6 +107,70 @@ def alone(config):
   return rates["learner"][0], (time.process_time() - cpu) / (time.perf_counter() - start)
 
 
+class _Fixed:
+  def __init__(self, params):
+    self._params = params
+
+  def get_variables(self, names):
+    return [self._params for _ in names]
+
+
+def _serve(config, ports, stop):
+  """A Reverb server with the config's table and no rate limiter, until `stop` is set."""
+  import reverb
+  from bangbang_acme import builder, replay
+  environment = builder.make_env(config)
+  tables = replay.make_tables(replay.environment_spec(environment), config.replay,
+                              config.mpo.sequence_length, config.mpo.batch_size,
+                              limiter=reverb.rate_limiters.MinSize(1))
+  server = reverb.Server(tables)
+  ports.put(server.port)
+  stop.wait()
+  server.stop()
+
+
+def from_replay(config, seconds: float):
+  """(SGD steps/s, cores of the learner's process, cores of the server's) of the same learner
+  fed by the Reverb dataset over gRPC, with no actors: a server of the config's table in its
+  own process (as in the program) with no rate limiter, filled by three episodes of an
+  untrained actor. What the data path alone costs the learner."""
+  import multiprocessing
+  import reverb
+  from bangbang_acme import builder, learning, loops, replay
+  context = multiprocessing.get_context("spawn")
+  ports, stop = context.Queue(), context.Event()
+  server = context.Process(target=_serve, args=(config, ports, stop), daemon=True)
+  server.start()
+  address = f"localhost:{ports.get(timeout=120)}"
+  environment = builder.make_env(config)
+  networks = builder.make_networks(config, environment)
+  adder = builder.make_adder(config, reverb.Client(address))
+  params, _ = networks.init(jax.random.PRNGKey(0))
+  actor = builder.make_actor(config, networks, _Fixed(params), adder)
+  for _ in range(3):
+    loops.run_episode(environment, actor, learning=True)
+  replay.close_adder(adder)
+  iterator = builder.make_iterator(config, address)
+  learner = learning.Learner(networks, config.mpo, iterator,
+                             log_seconds=config.learner_log_seconds)
+  for _ in range(3):  # compile, and let the dataset fill its prefetch buffer
+    learner.step()
+  jax.block_until_ready(learner.state.policy_params)
+  pids = {os.getpid(): "learner", server.pid: "replay"}
+  steps, before, start = 0, cpu_seconds(pids), time.perf_counter()
+  while time.perf_counter() - start < seconds:
+    learner.step()
+    steps += config.mpo.steps_per_update
+  jax.block_until_ready(learner.state.policy_params)
+  wall = time.perf_counter() - start
+  after = cpu_seconds(pids)
+  iterator.close()
+  stop.set()
+  server.join(30)
+  return (steps / wall, (after["learner"] - before["learner"]) / wall,
+          (after["replay"] - before["replay"]) / wall)
+
+
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--config", default="configs/cartpole_swingup.toml")
@@ -113,18 +181,32 @@ def main():
   from bangbang_acme.experiment import load_config
   print(f"{args.config}, 2 actors, {args.seconds:.0f} s windows; jax on "
         f"{jax.devices()[0].platform}")
-  print(f"{'overrides':>40} {'in program':>11} {'alone':>7} {'ratio':>6}")
+  print(f"{'overrides':>40} {'in program':>11} {'alone':>7} {'ratio':>6} {'from replay':>12} "
+        f"{'ratio':>6}")
   for variant in [""] + args.variant:
     overrides = [v for v in variant.split(",") if v]
     config = load_config(args.config, overrides)
     inside, cores = in_program(args.config, args.seconds, overrides)
     by_itself, alone_cores = alone(config)
+    fed, fed_cores, fed_replay = from_replay(config, min(args.seconds, 20.0))
     print(f"{variant or '(defaults)':>40} {inside:11.2f} {by_itself:7.2f} "
-          f"{inside / by_itself:6.2f}", flush=True)
+          f"{inside / by_itself:6.2f} {fed:12.2f} {fed / by_itself:6.2f}", flush=True)
     idle = (os.cpu_count() or 1) - sum(cores.values())
     print(" " * 8 + "cores: " + ", ".join(f"{g} {c:.2f}" for g, c in cores.items())
-          + f", idle {idle:.2f} (of {os.cpu_count()}); alone: {alone_cores:.2f}", flush=True)
-  print("columns: SGD steps/s (a fused step of K counts K)")
+          + f", idle {idle:.2f} (of {os.cpu_count()}); alone: {alone_cores:.2f}; "
+          f"from replay: {fed_cores:.2f} (its server {fed_replay:.2f})", flush=True)
+    # CPU milliseconds per SGD step: what each part costs, and the rate 2 cores allow if
+    # nothing ever waited (the learner's share in the program includes its data path).
+    per_step = {g: 1000 * c / inside for g, c in cores.items() if c > 0.005}
+    bound = 1000 * (os.cpu_count() or 1) / sum(per_step.values())
+    print(" " * 8 + "CPU ms per SGD step: " + ", ".join(
+        f"{g} {ms:.1f}" for g, ms in per_step.items()) +
+        f"; alone {1000 * alone_cores / by_itself:.1f}, from replay {1000 * fed_cores / fed:.1f}"
+        f" (its server {1000 * fed_replay / fed:.1f})"
+        f"; all cores busy would give {bound:.1f} SGD/s ({bound / by_itself:.2f} of alone)",
+        flush=True)
+  print("columns: SGD steps/s (a fused step of K counts K); 'from replay': the learner fed by "
+        "a Reverb dataset with no actors and no rate limiter")
 
 
 if __name__ == "__main__":
