@@ -169,7 +169,7 @@ def load_run(run_dir: str, checkpoint_path: Optional[str] = None) -> Run:
   return Run(run_dir, config, networks, _policy_params(saved, template), saved.path, counts)
 
 
-class _Fixed:
+class FixedSource:
   """A variable source that always returns the same parameters."""
 
   def __init__(self, params):
@@ -183,7 +183,7 @@ def policy(run: Run, greedy: bool = True, seed: int = 0, backend: str = "numpy")
   """An actor of the run's policy (`select_action(observation)`): the mode if `greedy`, else
   samples. Works on any environment with the run's observation and action sizes."""
   from bangbang_acme import acting
-  return acting.Actor(run.networks, _Fixed(run.policy_params), seed=seed, evaluation=greedy,
+  return acting.Actor(run.networks, FixedSource(run.policy_params), seed=seed, evaluation=greedy,
                       variable_update_period=1, backend=backend)
 
 

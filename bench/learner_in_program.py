@@ -107,14 +107,6 @@ def alone(config):
   return rates["learner"][0], (time.process_time() - cpu) / (time.perf_counter() - start)
 
 
-class _Fixed:
-  def __init__(self, params):
-    self._params = params
-
-  def get_variables(self, names):
-    return [self._params for _ in names]
-
-
 def _serve(config, ports, stop):
   """A Reverb server with the config's table and no rate limiter, until `stop` is set."""
   import reverb
@@ -136,7 +128,7 @@ def from_replay(config, seconds: float):
   untrained actor. What the data path alone costs the learner."""
   import multiprocessing
   import reverb
-  from bangbang_acme import builder, learning, loops, replay
+  from bangbang_acme import builder, learning, loops, replay, runs
   context = multiprocessing.get_context("spawn")
   ports, stop = context.Queue(), context.Event()
   server = context.Process(target=_serve, args=(config, ports, stop), daemon=True)
@@ -146,7 +138,7 @@ def from_replay(config, seconds: float):
   networks = builder.make_networks(config, environment)
   adder = builder.make_adder(config, reverb.Client(address))
   params, _ = networks.init(jax.random.PRNGKey(0))
-  actor = builder.make_actor(config, networks, _Fixed(params), adder)
+  actor = builder.make_actor(config, networks, runs.FixedSource(params), adder)
   for _ in range(3):
     loops.run_episode(environment, actor, learning=True)
   replay.close_adder(adder)
