@@ -60,8 +60,10 @@ class ExperimentConfig:
       raise ValueError(f"unknown actor_backend {self.actor_backend!r}; valid: numpy | jax")
     if (self.num_env_steps < 1 or self.eval_every < 1 or self.eval_episodes < 0
         or self.eval_sampled_episodes < 0):
-      raise ValueError("num_env_steps and eval_every must be >= 1, eval_episodes and "
-                       "eval_sampled_episodes >= 0")
+      raise ValueError(
+          "num_env_steps and eval_every must be >= 1, eval_episodes and eval_sampled_episodes "
+          f">= 0; got {self.num_env_steps}, {self.eval_every}, {self.eval_episodes} and "
+          f"{self.eval_sampled_episodes}")
     self.replay.rate_limiter_buffer(self.mpo.batch_size)  # raises if the buffer is too small
 
   @property

@@ -23,6 +23,7 @@ import collections
 import csv
 import itertools
 import os
+import queue
 import statistics
 import subprocess
 import sys
@@ -133,7 +134,11 @@ def from_replay(config, seconds: float):
   ports, stop = context.Queue(), context.Event()
   server = context.Process(target=_serve, args=(config, ports, stop), daemon=True)
   server.start()
-  address = f"localhost:{ports.get(timeout=120)}"
+  try:
+    address = f"localhost:{ports.get(timeout=120)}"
+  except queue.Empty:
+    raise RuntimeError("the replay server process gave no port within 120 s (exit code "
+                       f"{server.exitcode}); its error is printed above") from None
   environment = builder.make_env(config)
   networks = builder.make_networks(config, environment)
   adder = builder.make_adder(config, reverb.Client(address))
