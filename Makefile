@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: setup train train-local test test-all bench clean-venv
+.PHONY: setup train train-local test test-all test-docker bench clean-venv
 
 setup:
 	@bash scripts/setup_env.sh
@@ -25,6 +25,12 @@ test: setup
 ## CI runs exactly this.
 test-all: setup
 	$(PY) -m pytest -q tests --runslow $(PYTEST_ARGS)
+
+## docker-compose for real (tests/test_compose.py): builds the image on a base made here
+## (docker/make_local_base.sh) and runs the program with a service per node group. Needs root,
+## a running Docker daemon and docker-compose; ~6 min with the image's lock layer cached.
+test-docker: setup
+	$(PY) -m pytest -q tests/test_compose.py --docker $(PYTEST_ARGS)
 
 clean-venv:
 	rm -rf .venv

@@ -39,6 +39,9 @@ TEST = [
 ]
 
 # Replay, actors and the Launchpad program. Pinned as in requirements/lock.txt (why: docs/development.md).
+# Ray, for studies on a cluster (bangbang_acme/studies/cluster.py): the newest Ray that installs
+# beside the lock (requirements/cluster.txt says why).
+CLUSTER = ["ray==2.48.0"]
 DISTRIBUTED = [
     "dm-acme==0.4.0",
     "dm-reverb==0.7.0",
@@ -65,9 +68,11 @@ setuptools.setup(
     license="Apache-2.0",
     install_requires=CORE,
     extras_require={"distributed": [f'{r}; python_version == "3.10"' for r in DISTRIBUTED],
-                    "studies": STUDIES, "test": TEST},
+                    "studies": STUDIES, "test": TEST,
+                    "cluster": CLUSTER},
     entry_points={"console_scripts": ["bangbang-train = bangbang_acme.cli:main",
                                       "bangbang-launch = bangbang_acme.cli:main_distributed",
+                                      "bangbang-node = bangbang_acme.services:main",
                                       "bangbang-study = bangbang_acme.studies:main",
                                       "bangbang-video = bangbang_acme.video:main"]},
     classifiers=[

@@ -12,7 +12,6 @@ import contextlib
 import functools
 import io
 import os
-import time
 from typing import Optional
 
 import launchpad as lp
@@ -42,36 +41,9 @@ class ReplayNode(lp.ReverbNode):
   def run(self):
     from launchpad import address as lp_address
     stopping.starting()
-    stop = lp.stop_event()
-    port = lp_address.get_port_from_address(self._address.resolve())
-    try:
-      server = builder.make_replay_server(self._config, builder.make_env(self._config),
-                                          self._run_dir, port=port)
-    except Exception as e:  # a corrupt replay checkpoint, a port in use
-      stopping.log("replay", f"failed: {type(e).__name__}: {e}")
-      if stopping.in_node_process():
-        stopping.end_process(1)
-      raise
-    stopping.watch_parent("replay", stop)
-    client = server.localhost_client()
-
-    def checkpoint():
-      if self._config.replay.checkpoint:
-        stopping.log("replay", f"checkpoint {client.checkpoint()}")
-
-    stopping.run_until_stopped("replay", stop.wait, stop, final=checkpoint, exit_process=stopping.in_node_process(),
-                            watchdog=_every(60 * self._minutes, checkpoint))
-
-
-def _every(seconds: float, function):
-  """A watchdog that calls `function` once every `seconds`."""
-  last = [time.time()]
-
-  def tick():
-    if time.time() - last[0] >= seconds:
-      last[0] = time.time()
-      function()
-  return tick
+    nodes.serve_replay(self._config, self._run_dir, lp_address.get_port_from_address(
+        self._address.resolve()), lp.stop_event(), self._minutes,
+        exit_process=stopping.in_node_process())
 
 
 def _lower_priority(config: ExperimentConfig):

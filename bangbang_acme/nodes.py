@@ -17,7 +17,7 @@ import jax
 import numpy as np
 from dm_control.rl.control import PhysicsError
 
-from bangbang_acme import builder, checkpoint, loops, runs
+from bangbang_acme import builder, checkpoint, loops, runs, stopping
 from bangbang_acme.environments import NonFiniteError, pointmass
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.run_dir import RunLogger, atomic_write
@@ -79,6 +79,40 @@ class CounterNode:
   def _save_if_due(self):
     if time.time() - self._last_save >= self._save_seconds:
       self.save()
+
+
+def serve_replay(config: ExperimentConfig, run_dir: str, port: int, stop: threading.Event,
+                 checkpoint_minutes: float, exit_process: bool = False):
+  """The replay node: a Reverb server on `port` made by the builder (the single-process
+  runner's code path: its checkpoint errors say what to do), a checkpoint every
+  `checkpoint_minutes` and at stop, and exit code 0 only once the final checkpoint is written."""
+  try:
+    server = builder.make_replay_server(config, builder.make_env(config), run_dir, port=port)
+  except Exception as e:  # a corrupt replay checkpoint, a port in use
+    log("replay", f"failed: {type(e).__name__}: {e}")
+    if exit_process:
+      stopping.end_process(1)
+    raise
+  watch_parent("replay", stop)
+  client = server.localhost_client()
+
+  def save():
+    if config.replay.checkpoint:
+      log("replay", f"checkpoint {client.checkpoint()}")
+
+  run_until_stopped("replay", stop.wait, stop, final=save, exit_process=exit_process,
+                    watchdog=every(60 * checkpoint_minutes, save))
+
+
+def every(seconds: float, function):
+  """A watchdog that calls `function` once every `seconds`."""
+  last = [time.time()]
+
+  def tick():
+    if time.time() - last[0] >= seconds:
+      last[0] = time.time()
+      function()
+  return tick
 
 
 class LearnerNode:

@@ -148,11 +148,6 @@ def mark_running():
     _launchpad_handler = None
 
 
-def in_node_process() -> bool:
-  """Whether this process is a node of a local_mp program (not a thread of test_mt)."""
-  return bool(os.environ.get(NODE_ENV))
-
-
 def end_process(code: int):
   """Ends a node process once its final checkpoint is written, skipping interpreter teardown:
   Reverb's and TensorFlow's C++ threads can abort or crash in it ("terminate called without an
@@ -188,12 +183,25 @@ def node_pids(log_dir: str) -> dict:
   return pids
 
 
+_without_launcher = False
+
+
+def without_launcher():
+  """For a node that runs as a service of its own (bangbang_acme.services): it has no launcher
+  to watch, and its parent may be any shell or init."""
+  global _without_launcher
+  _without_launcher = True
+
+
 def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
   """Stops this process when its parent (the launcher) is gone, e.g. after a SIGKILL of the
   launcher: the parent pid changes when the process is re-parented. SIGTERM to itself runs the
   node's normal stop (final checkpoint); if that has not ended it in 20 s, it exits hard."""
   parent = os.getppid()
   mark_running()
+  if _without_launcher:
+    log(label, f"pid {os.getpid()}, a service without a launcher")
+    return
   log(label, f"pid {os.getpid()}, launcher pid {parent}")
 
   def poll():

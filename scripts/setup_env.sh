@@ -10,36 +10,15 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 VENV=${BBA_VENV:-.venv}
 LOCK=requirements/lock.txt
 TEST_LOCK=requirements/test.txt
+CLUSTER_LOCK=requirements/cluster.txt
 STAMP="$VENV/.bangbang-lock.sha256"
-want=$(cat "$LOCK" "$TEST_LOCK" setup.py | sha256sum | cut -d' ' -f1)
+want=$(cat "$LOCK" "$TEST_LOCK" "$CLUSTER_LOCK" setup.py | sha256sum | cut -d' ' -f1)
 
 if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] && [ -x "$VENV/bin/python" ]; then
   exit 0
 fi
 
-# Prints the interpreter path if $1 is a runnable CPython 3.10 with Py_ENABLE_SHARED.
-check_python() {
-  "$1" - <<'PY' 2>/dev/null
-import sys, sysconfig
-ok = sys.version_info[:2] == (3, 10) and sysconfig.get_config_var("Py_ENABLE_SHARED") == 1
-print(sys.executable if ok else "")
-PY
-}
-
-find_python() {
-  local candidates=()
-  [ -n "${BBA_PYTHON:-}" ] && candidates+=("$BBA_PYTHON")
-  command -v python3.10 >/dev/null 2>&1 && candidates+=("$(command -v python3.10)")
-  if command -v pyenv >/dev/null 2>&1; then
-    local root; root=$(pyenv root)
-    for p in "$root"/versions/3.10*/bin/python3.10; do [ -x "$p" ] && candidates+=("$p"); done
-  fi
-  for c in "${candidates[@]}"; do
-    local found; found=$(check_python "$c" || true)
-    if [ -n "$found" ]; then echo "$found"; return 0; fi
-  done
-  return 1
-}
+. scripts/find_python.sh
 
 if ! PY=$(find_python); then
   cat >&2 <<'MSG'
@@ -67,6 +46,7 @@ pip_install() {
 }
 pip_install -r "$LOCK"
 pip_install -r "$TEST_LOCK"
+pip_install -r "$CLUSTER_LOCK"  # the cluster extra (Ray): its tests run in make test-all
 pip_install --no-build-isolation -e .
 "$VENV/bin/python" -c "import bangbang_acme, jax, haiku, optax, rlax, dm_control, reverb, launchpad" \
   || { echo "error: the installed stack does not import; see the traceback above" >&2; exit 1; }

@@ -1,5 +1,6 @@
-"""Test options: `--runslow` also runs tests marked `slow` (left out of the default suite); the
-`tmpfs` fixture (small or read-only filesystems)."""
+"""Test options: `--runslow` also runs tests marked `slow` (left out of the default suite);
+`--docker` runs the tests marked `docker` (they build the image and need a Docker daemon and
+root: `make test-docker`); the `tmpfs` fixture (small or read-only filesystems)."""
 import pytest
 
 from bangbang_acme import _quiet  # noqa: F401  (quiet logs and headless MuJoCo in every test)
@@ -7,15 +8,17 @@ from bangbang_acme import _quiet  # noqa: F401  (quiet logs and headless MuJoCo 
 
 def pytest_addoption(parser):
   parser.addoption("--runslow", action="store_true", help="also run tests marked slow")
+  parser.addoption("--docker", action="store_true",
+                   help="also run tests marked docker (build the image, run compose)")
 
 
 def pytest_collection_modifyitems(config, items):
-  if config.getoption("--runslow"):
-    return
-  deselected = [item for item in items if "slow" in item.keywords]
+  left_out = {marker for marker, option in (("slow", "--runslow"), ("docker", "--docker"))
+              if not config.getoption(option)}
+  deselected = [item for item in items if left_out & set(item.keywords)]
   if deselected:
     config.hook.pytest_deselected(items=deselected)
-    items[:] = [item for item in items if "slow" not in item.keywords]
+    items[:] = [item for item in items if not left_out & set(item.keywords)]
 
 
 @pytest.fixture

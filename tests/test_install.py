@@ -15,10 +15,11 @@ DISTRIBUTION = {
     "launchpad": "dm-launchpad", "acme": "dm-acme", "tensorflow": "tensorflow-cpu",
     "tensorboard": "tensorboard", "tqdm": "tqdm", "matplotlib": "matplotlib", "PIL": "pillow", "imageio": "imageio",
     "pytest": "pytest", "rlax": "rlax", "chex": "chex", "psutil": "psutil",
+    "courier": "dm-launchpad", "ray": "ray",
 }
 # Modules that run only with the distributed stack, or only for figures and videos.
 DISTRIBUTED_MODULES = {"replay", "nodes", "launcher", "distributed", "local", "builder",
-                       "acting", "stopping", "loops", "run_dir"}
+                       "acting", "stopping", "loops", "run_dir", "services"}
 STUDY_MODULES = {"video", "studies"}
 
 
@@ -52,7 +53,8 @@ def python_files(folder):
 
 def test_setup_declares_what_the_package_and_tests_import():
   lists = declared()
-  core, extras = lists["CORE"], lists["STUDIES"] | lists["TEST"] | lists["DISTRIBUTED"]
+  core = lists["CORE"]
+  extras = lists["STUDIES"] | lists["TEST"] | lists["DISTRIBUTED"] | lists["CLUSTER"]
   core_imported = set()
   for path in python_files("bangbang_acme"):
     relative = os.path.relpath(path, os.path.join(ROOT, "bangbang_acme"))
@@ -60,8 +62,8 @@ def test_setup_declares_what_the_package_and_tests_import():
     for name in imports(path):
       assert name in DISTRIBUTION, f"{path} imports {name}: add it to setup.py and this table"
       distribution = DISTRIBUTION[name].lower()
-      if module in STUDY_MODULES:
-        allowed = core | lists["STUDIES"] | lists["DISTRIBUTED"]
+      if module in STUDY_MODULES:  # the studies on a Ray cluster too (studies/cluster.py)
+        allowed = core | lists["STUDIES"] | lists["DISTRIBUTED"] | lists["CLUSTER"]
       elif module in DISTRIBUTED_MODULES:
         allowed = core | lists["DISTRIBUTED"]
       else:

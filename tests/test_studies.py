@@ -420,7 +420,7 @@ def test_a_run_that_ends_before_its_budget_stops_the_study(tmp_path, monkeypatch
   def command(options, config, directory, resume):
     started.append(directory)
     return [sys.executable, "-c", "pass"]  # exits 0, trains nothing
-  monkeypatch.setattr(base, "_command", command)
+  monkeypatch.setattr(base, "run_command", command)
   options = base.Options(out=str(tmp_path), runner="distributed", parallel=1)
   specs = [base.RunSpec("cartpole:swingup", "bang_bang", seed) for seed in (0, 1)]
   todo = [(s, base.run_config(s, options, 1000), base.run_dir(options, s)) for s in specs]

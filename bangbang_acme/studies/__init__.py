@@ -97,6 +97,17 @@ def parse_args(argv=None):
   parser.add_argument("--parallel", type=int, default=1,
                       help="runs trained at the same time (child processes)")
   parser.add_argument("--num_actors", type=int, default=2, help="with --runner distributed")
+  parser.add_argument("--checkpoint_minutes", type=float,
+                      help="minutes between each run's learner checkpoints (default: the "
+                      "runner's, 10)")
+  parser.add_argument("--ray", metavar="ADDRESS",
+                      help="train the runs as tasks on the Ray cluster at ADDRESS ('auto': the "
+                      "one this machine belongs to); needs --runs_dir on storage every node sees")
+  parser.add_argument("--ray_cpus", type=float, default=1.0,
+                      help="CPUs one run's task asks for (a distributed run takes about "
+                      "num_actors + 2)")
+  parser.add_argument("--ray_retries", type=int, default=3,
+                      help="times a run whose node was lost is started again elsewhere")
   return parser.parse_args(argv)
 
 
@@ -119,7 +130,9 @@ def main(argv=None) -> int:
                          smoke=args.smoke, seeds=args.seeds, tasks=args.tasks,
                          heads=args.heads, num_env_steps=args.num_env_steps,
                          runner=args.runner, parallel=max(1, args.parallel),
-                         num_actors=args.num_actors, episodes=args.episodes)
+                         num_actors=args.num_actors, episodes=args.episodes,
+                         checkpoint_minutes=args.checkpoint_minutes, ray=args.ray,
+                         ray_cpus=args.ray_cpus, ray_retries=args.ray_retries)
   from bangbang_acme import checkpoint
   try:
     if args.status:

@@ -76,6 +76,10 @@ class Options:
   episodes: Optional[int] = None   # evaluation episodes per run in the analyses
   runs_dir: Optional[str] = None   # where the runs live (default <out>/runs)
   no_train: bool = False           # analyse the complete runs only, train nothing
+  checkpoint_minutes: Optional[float] = None  # the runs' learner checkpoints (None: the runner's)
+  ray: Optional[str] = None        # a Ray cluster's address ('auto'): the runs are its tasks
+  ray_cpus: float = 1.0            # CPUs that one run's task asks Ray for
+  ray_retries: int = 3             # times Ray runs a task again whose node was lost
 
   def pick(self, name: str, default):
     value = getattr(self, name)
@@ -106,13 +110,16 @@ def run_dir(options: Options, spec: RunSpec) -> str:
   return os.path.join(runs_root(options), spec.key)
 
 
-def _command(options: Options, config: ExperimentConfig, directory: str, resume: bool) -> list:
+def run_command(options: Options, config: ExperimentConfig, directory: str, resume: bool) -> list:
+  """The command line that trains (or resumes) one run of a study in a process of its own."""
   entry = "main" if options.runner == "local" else "main_distributed"
   command = [sys.executable, "-c",
              f"import sys; from bangbang_acme import cli; sys.exit(cli.{entry}(sys.argv[1:]))",
              "--run_dir", directory]
   if options.runner == "distributed":
     command += ["--num_actors", str(options.num_actors)]
+  if options.checkpoint_minutes is not None:
+    command += ["--checkpoint_minutes", str(options.checkpoint_minutes)]
   if resume:
     return command + ["--resume", "--num_env_steps", str(config.num_env_steps),
                       "--eval_every", str(config.eval_every)]
@@ -122,8 +129,9 @@ def _command(options: Options, config: ExperimentConfig, directory: str, resume:
 
 
 def train(specs_and_budgets, options: Options, log=print):
-  """Trains every run that is not complete: in this process one after another (single-process
-  runner, --parallel 1), else as child processes, --parallel at a time."""
+  """Trains every run that is not complete: as tasks on a Ray cluster (`options.ray`), in this
+  process one after another (single-process runner, --parallel 1), else as child processes,
+  --parallel at a time."""
   todo = []
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
@@ -131,6 +139,12 @@ def train(specs_and_budgets, options: Options, log=print):
       continue
     todo.append((spec, run_config(spec, options, budget), directory))
   if not todo:
+    return
+  if options.ray:
+    log(f"training {len(todo)} run(s) with the {options.runner} runner as tasks on the Ray "
+        f"cluster at {options.ray}, into {runs_root(options)}")
+    from bangbang_acme.studies import cluster
+    cluster.train(todo, options, log)
     return
   log(f"training {len(todo)} run(s) with the {options.runner} runner "
       f"({options.parallel} at a time) into {runs_root(options)}")
@@ -163,7 +177,7 @@ def _train_in_processes(todo, options: Options, log):
         os.makedirs(os.path.dirname(directory), exist_ok=True)
         log_path = directory + ".log"
         out = open(log_path, "a")
-        process = subprocess.Popen(_command(options, config, directory, resume), stdout=out,
+        process = subprocess.Popen(run_command(options, config, directory, resume), stdout=out,
                                    stderr=subprocess.STDOUT)
         log(f"started {spec.key} (log {log_path})")
         running.append((spec, process, out, log_path, time.time()))
