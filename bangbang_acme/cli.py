@@ -19,6 +19,15 @@ def split_list(values) -> list:
   return [part for value in values for part in str(value).split(",") if part]
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+  """Shows each flag's default once: not where its help already says it, nor a None."""
+
+  def _get_help_string(self, action):
+    if "(default:" in (action.help or "") or action.default is None:
+      return action.help
+    return super()._get_help_string(action)
+
+
 def _head_help() -> str:
   from bangbang_acme import heads
   return "policy head: " + heads.VALID
@@ -29,7 +38,7 @@ def _parser(prog: str, description: str) -> argparse.ArgumentParser:
   from bangbang_acme.experiment import ExperimentConfig
   defaults = ExperimentConfig()
   parser = argparse.ArgumentParser(
-      prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+      prog=prog, description=description, formatter_class=HelpFormatter,
       epilog="The config is resolved in this order, each overriding the one before: the "
       "defaults (bangbang_acme/experiment.py), configs/<domain>_<task>.toml of --task when it "
       "exists, each --config file in turn, each --set, then the flags above.")
@@ -68,8 +77,9 @@ def _parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 
 def parse_args(argv=None):
-  return _parser("bangbang-train", "Train MPO or SAC (Gaussian or bang-bang policies) on a DeepMind "
-                 "Control Suite task, everything in one process with a local Reverb server."
+  return _parser("bangbang-train", "Train MPO, SAC or PPO (Gaussian or bang-bang policies) on a "
+                 "DeepMind Control Suite task, everything in one process with a local Reverb "
+                 "server."
                  ).parse_args(argv)
 
 
@@ -183,7 +193,7 @@ def main_distributed(argv=None) -> int:
   from bangbang_acme import stopping
   stopping.safe_stdio()
   stop = stopping.StopRequest.install()
-  parser = _parser("bangbang-launch", "Train MPO or SAC as a Launchpad program on this machine: a "
+  parser = _parser("bangbang-launch", "Train MPO, SAC or PPO as a Launchpad program on this machine: a "
                    "Reverb replay server, a counter, the learner, N actors and an evaluator, "
                    "each its own process (logs in <run_dir>/nodes/).")
   parser.add_argument("--num_actors", type=int, default=2, help="actor processes")

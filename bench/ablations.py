@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import learning  # noqa: E402  (bench/learning.py)
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme.cli import split_list  # noqa: E402
 
 # name -> (what it changes, overrides, config file or None for the task config)
@@ -66,7 +67,7 @@ def return_at(evaluations: list, steps: int) -> float:
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--config", default="configs/cartpole_swingup.toml", help="TOML file")
   parser.add_argument("--task", default="cartpole:swingup", help="for the paper's config")
   parser.add_argument("--head", default="gaussian", help="policy head")

@@ -17,6 +17,7 @@ raw per task.
 import argparse
 import time
 
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme import _quiet  # noqa: F401
 
 import jax
@@ -112,7 +113,7 @@ def side_by_side(raw_run, actor_run, steps: int, repeats: int):
 
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--tasks", nargs="+", default=["cartpole:swingup", "walker:walk",
                                                      "humanoid:walk"], help="domain:task names")
   parser.add_argument("--head", default="bang_bang", help="policy head")

@@ -24,6 +24,7 @@ import time
 import jax
 import numpy as np
 
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme.agents.base import SequenceBatch
 from bangbang_acme.agents.mpo import learning
 from bangbang_acme.cli import split_list
@@ -72,7 +73,7 @@ def median_ratio(a, b):
 
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--heads", nargs="+", default=["gaussian", "bang_bang", "bang_off_bang",
                                                      "categorical:5"], help="policy heads")
   parser.add_argument("--batch_size", type=int, default=MPOConfig.batch_size,

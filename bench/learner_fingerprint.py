@@ -17,13 +17,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from learner import make_batch  # noqa: E402  (bench/learner.py)
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme import builder  # noqa: E402
 from bangbang_acme.experiment import load_config  # noqa: E402
 
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--agent", default=None, help="the agent (None: the config's)")
   parser.add_argument("--config", default="configs/smoke.toml", help="TOML file")
   args = parser.parse_args(argv)

@@ -35,6 +35,7 @@ import time
 
 import numpy as np
 
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme import runs
 from bangbang_acme.cli import split_list
 from bangbang_acme.studies.base import head_style
@@ -264,7 +265,7 @@ def write_csv(path: str, rows: list):
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--config", default="configs/cartpole_swingup.toml", help="TOML file")
   parser.add_argument("--heads", nargs="+", default=["gaussian", "bang_bang", "bang_off_bang",
                                                      "categorical:5"], help="policy heads")

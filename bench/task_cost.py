@@ -26,6 +26,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme import runs  # noqa: E402
 from bangbang_acme.studies import protocol  # noqa: E402
 
@@ -93,7 +94,7 @@ def probe(task: str, head: str, seconds: float, out: str) -> dict:
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--tasks", nargs="+", default=DEFAULT_TASKS, help="domain:task names")
   parser.add_argument("--heads", nargs="+", default=("gaussian", "bang_bang"), help="policy heads")
   parser.add_argument("--seconds", type=float, default=60.0,

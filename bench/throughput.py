@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme.launcher import read_counts
 
 
@@ -99,7 +100,7 @@ def run_program(args, num_actors, overrides):
 
 def main():
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--task", default="cartpole:swingup", help="domain:task")
   parser.add_argument("--head", default="bang_bang", help="policy head")
   parser.add_argument("--seconds", type=float, default=60.0, help="window per program")

@@ -21,6 +21,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "bench"))
 from learner import make_batch  # noqa: E402  (bench/learner.py)
 
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme.agents.mpo import learning  # noqa: E402
 from bangbang_acme.cli import split_list  # noqa: E402
 from bangbang_acme.agents.mpo.config import MPOConfig  # noqa: E402
@@ -74,7 +75,7 @@ def measure(head_name: str, num_seeds: int, rounds: int, calls: int):
 
 def main(argv=None):
   parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                   formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--heads", nargs="+", default=["gaussian", "bang_bang"], help="policy heads")
   parser.add_argument("--seeds", nargs="+", default=["2", "3", "4"],
                       help="numbers of seeds per vmapped step")

@@ -17,7 +17,7 @@ import os
 import sys
 import time
 
-from bangbang_acme import heads, runs
+from bangbang_acme import cli, heads, runs
 from bangbang_acme.studies import (base, behaviour, distillation, exploration,
                                    learning_curves, optimal_control)
 
@@ -66,7 +66,7 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
 
 def parse_args(argv=None):
   parser = argparse.ArgumentParser(
-      prog="bangbang-study", formatter_class=argparse.ArgumentDefaultsHelpFormatter, description="Reproduce one of the paper's studies: train the runs "
+      prog="bangbang-study", formatter_class=cli.HelpFormatter, description="Reproduce one of the paper's studies: train the runs "
       "it needs (reusing complete ones, resuming interrupted ones) and write its figures and "
       "table.", epilog="studies: " + "; ".join(f"{n}: {s.doc}" for n, s in STUDIES.items()))
   parser.add_argument("name", help=" | ".join(STUDIES))
