@@ -54,9 +54,8 @@ class _Schedule:
     self._min_size, self._ratio = builder.sampling(config)
 
   def count_inserted(self, created: int):
-    """Queues: the items the server holds or has given out, asked only when the `created`
-    items (the writer's count, an upper bound: the writer sends an item's last chunk when the
-    next step comes) would make a learner call due."""
+    """The items the server has completed, asked only when the `created` items (the writer's
+    count, an upper bound) would make a learner call due."""
     if self._due(created) >= self._per_call:
       limiter = self._client.server_info()[self._table].rate_limiter_info
       self.items = limiter.insert_stats.completed
@@ -103,11 +102,12 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
     print(f"resumed from {saved.path} at {counts['env_steps']} env steps, replay table of "
           f"{size} items", file=sys.stderr)
 
-  period = config.replay.period(builder.sequence_length(config))
-  # An on-policy queue is sampled only as items arrive: count the items the server has (a
-  # learner step that waits for an item this process has not sent would wait forever).
-  # Off-policy, replay samples any item again, and the schedule estimates items from steps.
-  exact_items = builder.on_policy(config)
+  # A learner step may sample only what the server already holds: below min_replay_size (or
+  # for a queue, past its last item) the sample waits for an insert that this process, blocked
+  # in it, never makes. So the schedule counts the items the server has completed, asked when
+  # the items this writer created (an upper bound: inserts complete asynchronously, and an
+  # item's last chunk goes with the next step) would make a learner call due. An estimate from
+  # step counts ran ahead of the server by 3 items at min_replay_size and deadlocked.
   items_before = schedule.items
   stop = _Stop()
   start = last_ckpt = time.time()
@@ -125,15 +125,11 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
 
   try:
     while counts["env_steps"] < config.num_env_steps and not stop.requested:
-      episode_start, episode_steps = time.time(), [0]
+      episode_start = time.time()
 
       def on_step():
         counts["env_steps"] += 1
-        episode_steps[0] += 1
-        if exact_items:
-          schedule.count_inserted(items_before + adder.items)
-        elif episode_steps[0] % period == 0:
-          schedule.items += 1
+        schedule.count_inserted(items_before + adder.items)
         for _ in range(schedule.learner_calls_due()):
           learner.step()
           counts["learner_steps"] += builder.steps_per_update(config)
@@ -142,11 +138,8 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
 
       episode = loops.run_episode(environment, actor, learning=True, on_step=on_step,
                                   should_stop=lambda: stop.requested)
-      if exact_items:
-        schedule.count_inserted(items_before + adder.items)
+      schedule.count_inserted(items_before + adder.items)
       if episode.finished:
-        if not exact_items:
-          schedule.items += 1  # the zero-padded final sequence
         counts["episodes"] += 1
         logs["actor"].write({
             "env_steps": counts["env_steps"], "episodes": counts["episodes"],

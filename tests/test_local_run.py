@@ -133,6 +133,21 @@ def tensorboard_tags(logdir):
   return set(events.Tags()["tensors"]) | set(events.Tags()["scalars"])
 
 
+@pytest.mark.parametrize("agent,head", [("sac", "bang_bang"), ("mpo", "gaussian")])
+def test_the_learner_never_samples_ahead_of_the_server(tmp_path, agent, head):
+  """The single-process runner steps the learner only on items the server has completed: a
+  sample below min_replay_size waits for an insert that this process, blocked in the sample,
+  never makes. The schedule's estimate from step counts ran 3 items ahead of the server here
+  (the study smoke's settings: sequences of 2, min_replay_size 50, action repeat 4) and the
+  run hung; it must end, having trained."""
+  out = run("--run_dir", str(tmp_path / "run"), "--agent", agent, "--head", head,
+            "--num_env_steps", "250", "--set", "environment.action_repeat=4",
+            "--set", "replay.min_replay_size=50", "--set", "replay.samples_per_insert=4.0",
+            "--set", "sac.batch_size=8", "--set", "mpo.batch_size=8")
+  learner_steps = int(re.search(r"done: 250 env steps, (\d+) learner steps", out.stdout).group(1))
+  assert learner_steps > 0
+
+
 def test_ctrl_c_stops_cleanly(tmp_path, interrupted):
   """SIGINT mid-run: exit code 0, no traceback, the final checkpoint and logs written."""
   run_dir = str(tmp_path / "run")

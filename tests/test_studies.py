@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bangbang_acme import checkpoint, runs
-from bangbang_acme.studies import base, learning_curves
+from bangbang_acme.studies import STUDIES, base, learning_curves
 
 STUDY = [sys.executable, "launch/run_study.py"]
 SMOKE = ["--smoke", "--tasks", "cartpole:swingup"]
@@ -198,6 +198,28 @@ def test_physics_trains_under_each_perturbed_model(out):
   nominal = os.path.join(out, "runs", base.RunSpec("cartpole:swingup", "bang_bang", 0).key)
   assert runs.read_config(nominal).environment.physics == ""
   study("physics", "--report", "--out", out)
+
+
+@pytest.mark.slow  # ~45 s; CI runs it (make test-all)
+def test_algorithms_trains_each_agent_per_head_and_reuses_mpo_heads_runs(out):
+  """PPO, SAC and MPO x Gaussian and bang-bang: each run's config names its agent, MPO's runs
+  are the heads study's (the same directories), PPO's budget is 5x the protocol's unless a
+  budget is given; --report redraws the figure."""
+  study("algorithms", *SMOKE, "--out", out)
+  directory, results, table = outputs(out, "algorithms")
+  assert_png(os.path.join(directory, "algorithms.png"))
+  assert set(results) == {f"cartpole:swingup/{a}/{h}" for a in ("ppo", "sac", "mpo")
+                          for h in ("gaussian", "bang_bang")}
+  for agent in ("ppo", "sac"):
+    run = os.path.join(out, "runs", base.RunSpec("cartpole:swingup", "bang_bang", 0, agent).key)
+    assert runs.read_config(run).agent == agent and runs.is_complete(run)
+  mpo = os.path.join(out, "runs", base.RunSpec("cartpole:swingup", "bang_bang", 0).key)
+  assert runs.read_config(mpo).agent == "mpo"
+  budgets = {(spec.variant, spec.head): b for spec, b in
+             STUDIES["algorithms"].runs(base.Options(tasks=["cartpole:swingup"]))}
+  assert budgets[("ppo", "gaussian")] == 5 * budgets[("base", "gaussian")]
+  assert budgets[("sac", "gaussian")] == budgets[("base", "gaussian")]
+  study("algorithms", "--report", "--out", out)
 
 
 def test_penalty_bookkeeping_matches_the_wrappers():

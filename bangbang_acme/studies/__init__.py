@@ -25,7 +25,7 @@ STUDIES = {study.name: study for study in (
     learning_curves.Heads(), behaviour.Histograms(), behaviour.Disturbances(),
     learning_curves.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum(),
     distillation.Cloning(), learning_curves.Physics(), behaviour.PhysicsTransfer(),
-    exploration.Pointmass())}
+    exploration.Pointmass(), learning_curves.Algorithms())}
 
 
 def run_study(name: str, options: base.Options, log=print, report: bool = False) -> str:
