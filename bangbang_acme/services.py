@@ -106,6 +106,18 @@ def _wait_for(name: str, address: str, timeout: float):
       time.sleep(0.5)
 
 
+def _check_port(group: str, port: int):
+  """A ValueError that says what to do when `port` is taken (checked before anything is
+  built: a taken port otherwise surfaces as Courier's "Failed to start Courier gRPC server")."""
+  with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+    try:
+      probe.bind(("", port))
+    except OSError as e:
+      raise ValueError(f"the {group} service cannot listen on port {port} ({e.strerror}): stop "
+                       "what uses it, or give this service another --port (and its peers the "
+                       "new address)") from None
+
+
 def _init(args, extra) -> int:
   """Writes the run directory's config (a new run) or checks the one there (a resume)."""
   from bangbang_acme import checkpoint, cli
@@ -254,13 +266,15 @@ def _run(args) -> int:
   stop = _stop_on_signals()
   stopping.starting()  # until the node runs, a SIGTERM ends it at once: nothing to save yet
   label = args.group
+  port = args.port or PORTS.get(args.group)
   try:
     config = _saved_config(args.run_dir)
+    if args.group in PORTS:
+      _check_port(args.group, port)
     for peer in PEERS[args.group]:
       _wait_for(peer, getattr(args, peer), args.peer_timeout)
   except (FileNotFoundError, TimeoutError, ValueError) as e:
     return _fail(e)
-  port = args.port or PORTS.get(args.group)
   clients = {peer: courier.Client(getattr(args, peer)) for peer in ("counter", "learner")
              if peer in PEERS[args.group]}
   if "counter" in clients:

@@ -61,6 +61,12 @@ def test_a_service_says_what_to_do(tmp_path):
   code, err = run("learner", "--run_dir", str(tmp_path), "--peer_timeout", "1",
                   "--counter", f"localhost:{free}", "--replay", f"localhost:{free}")
   assert code == 2 and f"nothing listens at localhost:{free}" in err, err
+  with socket.socket() as taken:
+    taken.bind(("", 0))
+    taken.listen()
+    code, err = run("counter", "--run_dir", str(tmp_path), "--port",
+                    str(taken.getsockname()[1]))
+  assert code == 2 and "cannot listen on port" in err and "--port" in err, err
 
 
 def _free_ports(n):
