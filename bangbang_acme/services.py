@@ -110,6 +110,9 @@ def _check_port(group: str, port: int):
   """A ValueError that says what to do when `port` is taken (checked before anything is
   built: a taken port otherwise surfaces as Courier's "Failed to start Courier gRPC server")."""
   with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+    # As the servers bind: a port that a stopped server's connections still hold (TIME_WAIT,
+    # for a minute after a restart) is free; one that something listens on is not.
+    probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
       probe.bind(("", port))
     except OSError as e:
