@@ -31,7 +31,6 @@ import argparse
 import json
 import os
 import shlex
-import signal
 import socket
 import sys
 import threading
@@ -154,17 +153,6 @@ def _saved_config(run_dir: str):
                             "first") from None
 
 
-def _stop_on_signals() -> threading.Event:
-  """A stop event that SIGTERM and SIGINT set (the node's final checkpoint follows)."""
-  stop = threading.Event()
-
-  def handle(signum, frame):
-    stop.set()
-  signal.signal(signal.SIGTERM, handle)
-  signal.signal(signal.SIGINT, handle)
-  return stop
-
-
 def _follow_program_stop(counter, stop: threading.Event, seconds: float, label: str):
   """Sets `stop` once the counter says the program is stopping (a counter that does not answer
   is asked again: it may be restarting)."""
@@ -266,7 +254,7 @@ def _run(args) -> int:
   from bangbang_acme import nodes, stopping
   os.environ[stopping.NODE_ENV] = "1"  # exit codes 0/1 after the final checkpoint
   stopping.without_launcher()
-  stop = _stop_on_signals()
+  stop = stopping.StopRequest.install().event  # SIGTERM, SIGINT: the final checkpoint, exit 0
   stopping.starting()  # until the node runs, a SIGTERM ends it at once: nothing to save yet
   label = args.group
   port = args.port or PORTS.get(args.group)

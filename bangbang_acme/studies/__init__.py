@@ -18,14 +18,15 @@ import sys
 import time
 
 from bangbang_acme import cli, heads, runs
-from bangbang_acme.studies import (base, behaviour, distillation, exploration,
+from bangbang_acme.studies import (algorithms, base, behaviour, distillation, exploration,
                                    learning_curves, optimal_control)
+
 
 STUDIES = {study.name: study for study in (
     learning_curves.Heads(), behaviour.Histograms(), behaviour.Disturbances(),
     learning_curves.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum(),
     distillation.Cloning(), learning_curves.Physics(), behaviour.PhysicsTransfer(),
-    exploration.Pointmass(), learning_curves.Algorithms())}
+    exploration.Pointmass(), algorithms.Algorithms())}
 
 
 def run_study(name: str, options: base.Options, log=print, report: bool = False) -> str:

@@ -24,22 +24,40 @@ def heads(options, task: str, default=base.HEADS) -> tuple:
   return options.pick("heads", PROTOCOL.heads(task, default))
 
 
-def plot_curves(ax, groups: dict, title: str):
-  """groups: head -> run directories; one line per head, shaded ± std over seeds."""
-  for head, directories in groups.items():
-    steps, returns = base.curves(directories)
-    if not steps.size:
-      continue
-    mean, std = returns.mean(0), returns.std(0)
-    style = base.head_style(head)
-    ax.plot(steps, mean, color=style["color"], marker=style["marker"],
-            markevery=max(1, len(steps) // 10),
-            markersize=4, label=f"{style['label']} ({len(returns)})")
-    ax.fill_between(steps, mean - std, mean + std, color=style["color"], alpha=0.2)
+def plot_curve(ax, directories, style: dict, label: str, linestyle: str = "-",
+               alpha: float = 0.2, marks: int = 10):
+  """One line: the mean return of `directories` over env steps, shaded ± std over seeds."""
+  steps, returns = base.curves(directories)
+  if not steps.size:
+    return
+  mean, std = returns.mean(0), returns.std(0)
+  ax.plot(steps, mean, color=style["color"], marker=style["marker"], linestyle=linestyle,
+          markevery=max(1, len(steps) // marks), markersize=4, label=f"{label} ({len(returns)})")
+  ax.fill_between(steps, mean - std, mean + std, color=style["color"], alpha=alpha)
+
+
+def label_axes(ax, title: str):
   ax.set_title(title)
   ax.set_xlabel("env steps")
   ax.set_ylabel("evaluation return")
   ax.grid(alpha=0.3)
+
+
+def plot_curves(ax, groups: dict, title: str):
+  """groups: head -> run directories; one line per head, shaded ± std over seeds."""
+  for head, directories in groups.items():
+    style = base.head_style(head)
+    plot_curve(ax, directories, style, style["label"])
+  label_axes(ax, title)
+
+
+def summary(directories) -> dict:
+  """{"final", "best", "env_steps"}: per run with a log, its final return (final_return), its
+  best evaluation and its last evaluation's env steps."""
+  logs = [log for log in map(runs.read_log, directories) if log]
+  return {"final": [final_return(log) for log in logs],
+          "best": [float(np.max(log["return_mean"])) for log in logs],
+          "env_steps": [int(log["env_steps"][-1]) for log in logs]}
 
 
 def final_return(log: dict) -> float:
@@ -133,12 +151,9 @@ class _CurveStudy:
       plot_curves(ax, directories, label)
       ax.legend(fontsize=7, loc="best")
       for head, dirs in directories.items():
-        logs = [log for log in map(runs.read_log, dirs) if log]
-        final = [final_return(log) for log in logs]
-        best = [float(np.max(log["return_mean"])) for log in logs]
-        steps = [int(log["env_steps"][-1]) for log in logs]
-        results[f"{label}/{head}"] = {"final": final, "best": best, "env_steps": steps,
-                                      "seeds": [s.seed for s in groups[head]]}
+        entry = summary(dirs)
+        final, best, steps = entry["final"], entry["best"], entry["env_steps"]
+        results[f"{label}/{head}"] = {**entry, "seeds": [s.seed for s in groups[head]]}
         rows.append([label, base.head_style(head)["label"], len(final), base.mean_std(final),
                      base.mean_std(best), f"{min(steps, default=0):,}"])
     for ax in list(axes.flat)[len(panels):]:
@@ -314,101 +329,3 @@ class Physics(_CurveStudy):
                     (f"environment.physics={setting}",)))
     return found
 
-
-class Algorithms(_CurveStudy):
-  """The paper's first claim across algorithms: PPO, SAC and MPO, each with a Gaussian and a
-  bang-bang head, one panel per task, one line per algorithm and head (colour and marker per
-  head, line style per algorithm). MPO's runs are the `heads` study's (the same run
-  directories). Budgets per algorithm: SAC and MPO the protocol's per task; PPO, on-policy,
-  `PPO_BUDGET_FACTOR` times it (each env step is used for one batch of epochs only, where the
-  off-policy learners replay it: PPO's usual dm_control budgets are several times theirs)."""
-  name = "algorithms"
-  doc = "PPO, SAC and MPO per policy head: evaluation return (greedy), mean ± std over seeds"
-  tasks = ("cartpole:swingup", "finger:spin", "walker:walk")
-  head_defaults = ("gaussian", "bang_bang")
-  AGENTS = ("ppo", "sac", "mpo")
-  AGENT_LABELS = {"ppo": "PPO", "sac": "SAC", "mpo": "MPO"}
-  AGENT_LINES = {"ppo": ":", "sac": "--", "mpo": "-"}
-  PPO_BUDGET_FACTOR = 5
-
-  def study_heads(self, options, task):
-    return options.pick("heads", self.head_defaults)
-
-  def study_seeds(self, options, task):
-    return options.pick("seeds", (0,) if options.smoke else protocol.DEFAULT_SEEDS)
-
-  def variants(self, task):
-    return [(task, task, "base" if agent == "mpo" else agent,
-             () if agent == "mpo" else (f"agent={agent}",)) for agent in self.AGENTS]
-
-  @classmethod
-  def agent_of(cls, variant: str) -> str:
-    return "mpo" if variant == "base" else variant
-
-  def runs(self, options):
-    specs = []
-    for spec, run_budget in super().runs(options):
-      agent = self.agent_of(spec.variant)
-      factor = self.PPO_BUDGET_FACTOR if agent == "ppo" and not (
-          options.num_env_steps or options.smoke) else 1
-      specs.append((spec, run_budget * factor))
-    return specs
-
-  def panels(self, specs) -> list:
-    """One panel per task: {(agent, head): [specs]}."""
-    panels = {}
-    for spec, _ in specs:
-      panels.setdefault(spec.task, {}).setdefault(
-          (self.agent_of(spec.variant), spec.head), []).append(spec)
-    return list(panels.items())
-
-  def draw(self, out_dir):
-    specs, manifest = base.read_manifest(out_dir)
-    plt = base.pyplot()
-    panels = self.panels(specs)
-    figure, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 3.8),
-                                squeeze=False)
-    rows, results = [], {}
-    for ax, (task, groups) in zip(axes.flat, panels):
-      for (agent, head), group in sorted(groups.items(), key=lambda kv: (
-          self.AGENTS.index(kv[0][0]), kv[0][1])):
-        directories = [base.data_dir(out_dir, s) for s in group]
-        steps, returns = base.curves(directories)
-        style = base.head_style(head)
-        label = f"{self.AGENT_LABELS[agent]} {style['label']}"
-        if steps.size:
-          mean, std = returns.mean(0), returns.std(0)
-          ax.plot(steps, mean, color=style["color"], marker=style["marker"],
-                  linestyle=self.AGENT_LINES[agent], markevery=max(1, len(steps) // 8),
-                  markersize=4, label=f"{label} ({len(returns)})")
-          ax.fill_between(steps, mean - std, mean + std, color=style["color"], alpha=0.12)
-        logs = [log for log in map(runs.read_log, directories) if log]
-        final = [final_return(log) for log in logs]
-        best = [float(np.max(log["return_mean"])) for log in logs]
-        env_steps = [int(log["env_steps"][-1]) for log in logs]
-        results[f"{task}/{agent}/{head}"] = {"final": final, "best": best,
-                                             "env_steps": env_steps,
-                                             "seeds": [s.seed for s in group]}
-        rows.append([task, self.AGENT_LABELS[agent], style["label"], len(final),
-                     base.mean_std(final), base.mean_std(best), f"{min(env_steps, default=0):,}"])
-      ax.set_title(task)
-      ax.set_xlabel("env steps")
-      ax.set_ylabel("evaluation return")
-      ax.grid(alpha=0.3)
-    # The legend below the panels, never over a curve.
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="lower center", ncol=min(6, max(1, len(labels))),
-                  fontsize=7, frameon=False)
-    figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
-    figure.tight_layout(rect=(0, 0.1, 1, 1))
-    base.stamp_smoke(figure, manifest)
-    table = base.markdown_table(
-        ["task", "algorithm", "head", "seeds", "final return (last 10 % of evaluations)",
-         "best evaluation", "env steps (fewest)"], rows)
-    base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest) + self.preamble(specs))
-
-  def preamble(self, specs) -> str:
-    budgets = sorted({(spec.task, self.agent_of(spec.variant), b) for spec, b in specs})
-    return ("\nBudgets (env steps): " + "; ".join(
-        f"{task} {self.AGENT_LABELS[agent]} {b:,}" for task, agent, b in budgets) + "\n")
