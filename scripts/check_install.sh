@@ -10,7 +10,9 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$PWD
 DIR=${1:-$(mktemp -d)}
 [ -n "${1:-}" ] || trap 'rm -rf "$DIR"' EXIT
-PY=$(BBA_VENV="$DIR/unused" bash -c 'source <(sed -n "/^check_python()/,/^}/p;/^find_python()/,/^}/p" scripts/setup_env.sh); find_python')
+. scripts/find_python.sh
+PY=$(find_python) || { echo "check_install: no CPython 3.10 with a shared libpython found" \
+  "(set BBA_PYTHON, or see scripts/setup_env.sh)" >&2; exit 1; }
 "$PY" -m venv "$DIR/venv"
 pip() { "$DIR/venv/bin/python" -m pip --disable-pip-version-check -q "$@" 2>&1 \
           | { grep -v -e "is ignored: it is neither a file nor a directory" -e "DEPRECATION" \
