@@ -42,3 +42,4 @@ bench: setup
 	$(PY) bench/actor.py
 	$(PY) bench/throughput.py
 	$(PY) bench/learner_in_program.py
+	$(PY) bench/data_path.py

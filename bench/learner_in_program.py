@@ -20,6 +20,7 @@ the cores the learner used alone.
 """
 import argparse
 import collections
+import contextlib
 import csv
 import itertools
 import os
@@ -121,11 +122,11 @@ def _serve(config, ports, stop):
   server.stop()
 
 
-def from_replay(config, seconds: float):
-  """(SGD steps/s, cores of the learner's process, cores of the server's) of the same learner
-  fed by the Reverb dataset over gRPC, with no actors: a server of the config's table in its
-  own process (as in the program) with no rate limiter, filled by three episodes of an
-  untrained actor. What the data path alone costs the learner."""
+@contextlib.contextmanager
+def filled_server(config, episodes: int = 3):
+  """Yields (address, pid) of a Reverb server of the config's table with no rate limiter, in
+  a process of its own (as in the program), filled by `episodes` episodes of an untrained
+  actor."""
   import multiprocessing
   import reverb
   from bangbang_acme import builder, loops, replay, runs
@@ -134,36 +135,49 @@ def from_replay(config, seconds: float):
   server = context.Process(target=_serve, args=(config, ports, stop), daemon=True)
   server.start()
   try:
-    address = f"localhost:{ports.get(timeout=120)}"
-  except queue.Empty:
-    raise RuntimeError("the replay server process gave no port within 120 s (exit code "
-                       f"{server.exitcode}); its error is printed above") from None
-  environment = builder.make_env(config)
-  networks = builder.make_networks(config, environment)
-  adder = builder.make_adder(config, reverb.Client(address))
-  params, _ = networks.init(jax.random.PRNGKey(0))
-  actor = builder.make_actor(config, networks, runs.FixedSource(params), adder)
-  for _ in range(3):
-    loops.run_episode(environment, actor, learning=True)
-  replay.close_adder(adder)
-  iterator = builder.make_iterator(config, address)
-  learner = builder.make_learner(config, networks, iterator)
-  for _ in range(3):  # compile, and let the dataset fill its prefetch buffer
-    learner.step()
-  jax.block_until_ready(learner.state.policy_params)
-  pids = {os.getpid(): "learner", server.pid: "replay"}
-  steps, before, start = 0, cpu_seconds(pids), time.perf_counter()
-  while time.perf_counter() - start < seconds:
-    learner.step()
-    steps += config.mpo.steps_per_update
-  jax.block_until_ready(learner.state.policy_params)
-  wall = time.perf_counter() - start
-  after = cpu_seconds(pids)
-  iterator.close()
-  stop.set()
-  server.join(30)
-  return (steps / wall, (after["learner"] - before["learner"]) / wall,
-          (after["replay"] - before["replay"]) / wall)
+    try:
+      address = f"localhost:{ports.get(timeout=120)}"
+    except queue.Empty:
+      raise RuntimeError("the replay server process gave no port within 120 s (exit code "
+                         f"{server.exitcode}); its error is printed above") from None
+    environment = builder.make_env(config)
+    networks = builder.make_networks(config, environment)
+    adder = builder.make_adder(config, reverb.Client(address))
+    params, _ = networks.init(jax.random.PRNGKey(0))
+    actor = builder.make_actor(config, networks, runs.FixedSource(params), adder)
+    for _ in range(episodes):
+      loops.run_episode(environment, actor, learning=True)
+    replay.close_adder(adder)
+    yield address, server.pid
+  finally:
+    stop.set()
+    server.join(30)
+
+
+def from_replay(config, seconds: float):
+  """(SGD steps/s, cores of the learner's process, cores of the server's) of the same learner
+  fed by the Reverb dataset over gRPC, with no actors: a server of the config's table in its
+  own process (as in the program) with no rate limiter, filled by three episodes of an
+  untrained actor. What the data path alone costs the learner."""
+  from bangbang_acme import builder
+  with filled_server(config) as (address, server_pid):
+    networks = builder.make_networks(config, builder.make_env(config))
+    iterator = builder.make_iterator(config, address)
+    learner = builder.make_learner(config, networks, iterator)
+    for _ in range(3):  # compile, and let the dataset fill its prefetch buffer
+      learner.step()
+    jax.block_until_ready(learner.state.policy_params)
+    pids = {os.getpid(): "learner", server_pid: "replay"}
+    steps, before, start = 0, cpu_seconds(pids), time.perf_counter()
+    while time.perf_counter() - start < seconds:
+      learner.step()
+      steps += config.mpo.steps_per_update
+    jax.block_until_ready(learner.state.policy_params)
+    wall = time.perf_counter() - start
+    after = cpu_seconds(pids)
+    iterator.close()
+    return (steps / wall, (after["learner"] - before["learner"]) / wall,
+            (after["replay"] - before["replay"]) / wall)
 
 
 def main():
