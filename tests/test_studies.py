@@ -222,6 +222,19 @@ def test_algorithms_trains_each_agent_per_head_and_reuses_mpo_heads_runs(out):
   study("algorithms", "--report", "--out", out)
 
 
+def test_algorithms_agents_selects_the_runs_and_other_studies_refuse_it(capsys):
+  """--agents ppo sac: only their runs (so a study can share a runs folder with a sweep that
+  trains MPO's); any other study refuses the flag before anything trains."""
+  from bangbang_acme import studies
+  specs = STUDIES["algorithms"].runs(base.Options(tasks=["cartpole:swingup"],
+                                                  agents=["ppo", "sac"]))
+  assert {spec.variant for spec, _ in specs} == {"ppo", "sac"} and len(specs) == 2 * 2 * 3
+  everything = STUDIES["algorithms"].runs(base.Options(tasks=["cartpole:swingup"]))
+  assert {spec.variant for spec, _ in everything} == {"ppo", "sac", "base"}
+  assert studies.main(["heads", "--agents", "ppo", "--status"]) == 2
+  assert "--agents selects the algorithms study's agents" in capsys.readouterr().err
+
+
 def test_penalty_bookkeeping_matches_the_wrappers():
   from bangbang_acme.environments import EnvironmentOptions, make_environment
   options = EnvironmentOptions(action_penalty=0.5, action_difference_penalty=0.3)

@@ -90,6 +90,8 @@ def parse_args(argv=None):
   parser.add_argument("--tasks", nargs="+", help="domain:task names (default: the study's)")
   parser.add_argument("--heads", nargs="+", help=f"policy heads: {heads.VALID} (default: the "
                       "protocol's per task)")
+  parser.add_argument("--agents", nargs="+", choices=algorithms.Algorithms.AGENTS,
+                      help="the algorithms study's agents to train and draw (default: all)")
   parser.add_argument("--num_env_steps", type=int, help="budget of every run")
   parser.add_argument("--episodes", type=int, help="greedy evaluation episodes per run in the "
                       "analyses (default: the study's)")
@@ -119,6 +121,11 @@ def main(argv=None) -> int:
   import signal
   signal.signal(signal.SIGINT, signal.default_int_handler)
   args = parse_args(argv)
+  if args.agents and args.name != "algorithms":
+    print(f"bangbang-study: error: --agents selects the algorithms study's agents; the "
+          f"{args.name} study trains MPO only",
+          file=sys.stderr)
+    return 2
   if argv is None:  # a command line: restart with every run's Reverb server on loopback
     from bangbang_acme import loopback
     try:
@@ -133,7 +140,8 @@ def main(argv=None) -> int:
                          runner=args.runner, parallel=max(1, args.parallel),
                          num_actors=args.num_actors, episodes=args.episodes,
                          checkpoint_minutes=args.checkpoint_minutes, ray=args.ray,
-                         ray_cpus=args.ray_cpus, ray_retries=args.ray_retries)
+                         ray_cpus=args.ray_cpus, ray_retries=args.ray_retries,
+                         agents=args.agents)
   from bangbang_acme import checkpoint
   try:
     if args.status:

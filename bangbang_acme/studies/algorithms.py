@@ -38,6 +38,8 @@ class Algorithms(learning_curves._CurveStudy):
     specs = []
     for spec, run_budget in super().runs(options):
       agent = self.agent_of(spec.variant)
+      if options.agents and agent not in options.agents:
+        continue
       factor = self.PPO_BUDGET_FACTOR if agent == "ppo" and not (
           options.num_env_steps or options.smoke) else 1
       specs.append((spec, run_budget * factor))

@@ -80,6 +80,7 @@ class Options:
   ray: Optional[str] = None        # a Ray cluster's address ('auto'): the runs are its tasks
   ray_cpus: float = 1.0            # CPUs that one run's task asks Ray for
   ray_retries: int = 3             # times Ray runs a task again whose node was lost
+  agents: Optional[Sequence[str]] = None  # the algorithms study's agents (None: all of them)
 
   def pick(self, name: str, default):
     value = getattr(self, name)
