@@ -109,7 +109,8 @@ class Pointmass:
               "final_return": finals, "circle_shares": shares,
               "visits": [int(m["counts"].sum()) for m in merged]}
           ax = axes[row, column]
-          ax.imshow(np.log1p(density).T, origin="lower", extent=extent, cmap="magma")
+          image = ax.imshow(np.log1p(density).T, origin="lower", extent=extent,
+                            cmap="magma")
           if task == "pointmass:circles":
             for cx, cy, r, value in pointmass.CIRCLES:
               ax.add_patch(plt.Circle((cx, cy), r, fill=False, color="cyan", lw=1))
@@ -117,8 +118,11 @@ class Pointmass:
                       va="center")
           ax.set_title(f"cost {penalty}: {HEAD_LABELS.get(head, head)}\ncoverage "
                        f"{curves[:, -1].mean():.2f}", fontsize=9)
-          ax.set_xticks([])
-          ax.set_yticks([])
+          ax.set_xlabel("x position", fontsize=8)
+          ax.set_ylabel("y position", fontsize=8)
+          ax.tick_params(labelsize=7)
+          figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04).set_label(
+              "log(1 + visits)", fontsize=7)
           mean, std = curves.mean(0), curves.std(0)
           curve_ax.plot(steps, mean, color=HEAD_COLORS.get(head),
                         label=HEAD_LABELS.get(head, head))

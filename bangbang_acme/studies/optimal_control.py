@@ -124,9 +124,12 @@ class Pendulum:
                      f"{s['extreme']:.2f}", f"{s['zero']:.2f}", f"{s['interior']:.2f}",
                      base.mean_std(vi_returns) if label == "VI"
                      else base.mean_std(results[cost]["final"][label])])
-    axes[0, -1].legend(fontsize=7)
+    # One legend for the learning curves, below the panels, never over a curve.
+    handles, labels = axes[0, -1].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), fontsize=7,
+                  frameon=False)
     figure.suptitle(self.doc, fontsize=10)
-    figure.tight_layout()
+    figure.tight_layout(rect=(0, 0.04, 1, 1))
     table = base.markdown_table(
         ["cost", "policy", "map at bounds", "map near 0", "map in between", "return"], rows)
     residuals = ", ".join(f"{c}: {results[c]['residual']:.1e}" for c in VARIANTS)
