@@ -91,10 +91,10 @@ def make_replay_server(config: ExperimentConfig, environment, run_dir: str, port
         "Move that folder away to resume with an empty replay table.") from None
 
 
-def make_adder(config: ExperimentConfig, client, kind: str = "own"):
+def make_adder(config: ExperimentConfig, client, kind: str = "own", on_wait=None):
   from bangbang_acme import replay
   return replay.make_adder(client, sequence_length(config), config.replay, kind,
-                           table=table_name(config))
+                           table=table_name(config), on_wait=on_wait)
 
 
 def make_iterator(config: ExperimentConfig, server_address: str):

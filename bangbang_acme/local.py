@@ -15,6 +15,8 @@ from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.progress import Progress
 from bangbang_acme.run_dir import RunLogger
 
+STOP_FLUSH_MS = 10_000  # at the stop, the most a writer waits for its last items
+
 
 class _Stop:
   """Turns SIGINT/SIGTERM into a flag, so the loop ends at a step boundary."""
@@ -84,7 +86,8 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   address = f"localhost:{server.port}"
   client = reverb.Client(address)
   schedule = _Schedule(config, client)  # before the dataset starts sampling ahead
-  adder = builder.make_adder(config, client)
+  # The writer's waits for the server step the learner (train_due): see SequenceWriter.
+  adder = builder.make_adder(config, client, on_wait=lambda: train_due())
   logs = {name: RunLogger(run_dir, name, step, tensorboard) for name, step in (
       ("learner", "learner_steps"), ("actor", "env_steps"), ("evaluator", "env_steps"))}
   iterator = builder.make_iterator(config, address)
@@ -123,16 +126,20 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
     if config.replay.checkpoint:
       client.checkpoint()
 
+  def train_due():
+    """The learner steps that the items the server has completed make due."""
+    schedule.count_inserted(items_before + adder.items)
+    for _ in range(schedule.learner_calls_due()):
+      learner.step()
+      counts["learner_steps"] += builder.steps_per_update(config)
+
   try:
     while counts["env_steps"] < config.num_env_steps and not stop.requested:
       episode_start = time.time()
 
       def on_step():
         counts["env_steps"] += 1
-        schedule.count_inserted(items_before + adder.items)
-        for _ in range(schedule.learner_calls_due()):
-          learner.step()
-          counts["learner_steps"] += builder.steps_per_update(config)
+        train_due()
         if progress is not None:
           progress.update(counts["env_steps"], counts["learner_steps"], last_eval[0])
 
@@ -166,8 +173,15 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
     for log in logs.values():
       log.close()
     # The writer's and the dataset's streams end before the server goes, so it stops at once.
-    adder.reset()
-    replay.close_adder(adder)
+    # No learner step after the final checkpoint: items the rate limiter still holds back are
+    # dropped (the replay checkpoint above is the table as trained).
+    adder.on_wait = None
+    try:
+      adder.reset(timeout_ms=STOP_FLUSH_MS)
+      replay.close_adder(adder, timeout_ms=STOP_FLUSH_MS)
+    except reverb.errors.DeadlineExceededError:
+      print("stop: the replay server still held some of the last items back (rate limiter); "
+            "they were not inserted, as the replay checkpoint has it", file=sys.stderr)
     iterator.close()
     server.stop()
   result = dict(counts, eval_return_mean=last_eval[0], eval_return_std=last_eval[1],

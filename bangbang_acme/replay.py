@@ -5,7 +5,8 @@ The only module besides `distributed` and the builder that imports Reverb, Tenso
 from __future__ import annotations
 
 import collections
-from typing import Optional
+import time
+from typing import Callable, Optional
 
 import numpy as np
 import reverb
@@ -19,6 +20,10 @@ from bangbang_acme.config import ReplayConfig
 
 # The table's name when none is given (tests, benchmarks); a run's is its agent's (`table`).
 TABLE = "sequences"
+# With `on_wait`, a writer waits for the server in slices this long, calling it in between;
+# after STALL_SECONDS of slices in a row it gives up with an error.
+WAIT_SLICE_MS = 100
+STALL_SECONDS = 600.0
 EXTRAS_SPEC = {"log_prob": specs.Array((), np.float32), "mask": specs.Array((), np.float32)}
 
 
@@ -45,14 +50,19 @@ def make_tables(env_spec: acme_specs.EnvironmentSpec, config: ReplayConfig,
 
 
 def make_adder(client: reverb.Client, sequence_length: int, config: ReplayConfig,
-               kind: str = "own", table: str = TABLE):
+               kind: str = "own", table: str = TABLE,
+               on_wait: Optional[Callable[[], None]] = None):
   """The actors' writer into `table`: `SequenceWriter` ('own') or Acme's `SequenceAdder`
-  ('acme'); both write the same items (tests/test_replay.py compares them)."""
+  ('acme'); both write the same items (tests/test_replay.py compares them). `on_wait`: see
+  `SequenceWriter` (ours only)."""
   period = config.period(sequence_length)
   if kind == "own":
-    return SequenceWriter(client, sequence_length, period, config.max_in_flight_items, table)
+    return SequenceWriter(client, sequence_length, period, config.max_in_flight_items, table,
+                          on_wait=on_wait)
   if kind != "acme":
     raise ValueError(f"adder kind must be 'own' or 'acme', got {kind!r}")
+  if on_wait is not None:
+    raise ValueError("on_wait needs the 'own' adder (Acme's blocks without a callback)")
   return adders.SequenceAdder(client=client, sequence_length=sequence_length, period=period,
                               priority_fns={table: None},
                               max_in_flight_items=config.max_in_flight_items)
@@ -71,10 +81,19 @@ class SequenceWriter:
   the column references itself: the Python wrapper's per-step structure handling was most of
   the cost of writing (`bench/actor.py`). Reverb is pinned (../shared/stack), and the private
   attribute is checked when the writer is made.
+
+  `on_wait`: a writer whose thread also samples (the single-process runner steps its learner
+  from the actor's loop) must not block on the server: an insert that the rate limiter holds
+  back until more samples are taken would wait forever for a sample this thread never makes.
+  With `on_wait`, every wait for the server (the in-flight limit after an item, the flush at an
+  episode's end) runs in slices of `WAIT_SLICE_MS` with `on_wait()` between them, where the
+  caller takes the samples that are due. Set it to None to wait plainly (e.g. at a stop).
   """
 
   def __init__(self, client: reverb.Client, sequence_length: int, period: int,
-               max_in_flight_items: int, table: str = TABLE):
+               max_in_flight_items: int, table: str = TABLE,
+               on_wait: Optional[Callable[[], None]] = None):
+    self.on_wait = on_wait
     self._client = client
     self._length, self._period = sequence_length, period
     self._max_in_flight = max_in_flight_items
@@ -130,12 +149,34 @@ class SequenceWriter:
     self._writer._writer.CreateItem(self._table, 1.0, [list(c) for c in self._columns],
                                     [False] * len(self._columns))
     self.items += 1
-    self._writer.flush(self._max_in_flight)
+    self._flush(self._max_in_flight)
+
+  def _flush(self, pending: int):
+    """Waits until at most `pending` items are unconfirmed (in slices, with `on_wait`)."""
+    if self.on_wait is None:
+      self._writer.flush(pending)
+      return
+    since = time.monotonic()
+    while True:
+      try:
+        self._writer.flush(pending, timeout_ms=WAIT_SLICE_MS)
+        return
+      except reverb.errors.DeadlineExceededError:
+        if time.monotonic() - since > STALL_SECONDS:
+          raise RuntimeError(
+              f"the replay server has held this writer's items in table {self._table!r} for "
+              f"{STALL_SECONDS:.0f} s while samples were due: the learner's schedule and the "
+              "table's rate limiter disagree (check replay.samples_per_insert and "
+              "replay.error_buffer)") from None
+        self.on_wait()
 
   def reset(self, timeout_ms=None):
     """Ends the episode: a later `add_first` starts a new one (a cut-off episode's steps never
-    join it)."""
+    join it). Waits for the episode's items (as `_flush`, or at most `timeout_ms`: Reverb's
+    DeadlineExceededError, the episode ended all the same)."""
     if self._writer is not None:
+      if timeout_ms is None:
+        self._flush(0)  # so that end_episode, which cannot call on_wait, finds nothing pending
       self._writer.end_episode(clear_buffers=True, timeout_ms=timeout_ms)
     if self._columns is not None:
       for column in self._columns:

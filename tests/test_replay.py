@@ -24,13 +24,13 @@ def served():
   server.stop()
 
 
-def write_episodes(config, env, client, steps):
+def write_episodes(config, env, client, steps, on_wait=None):
   from bangbang_acme.acting import Actor
   networks = builder.make_networks(config, env)
   import jax
   params, _ = networks.init(jax.random.PRNGKey(0))
   source = type("Source", (), {"get_variables": lambda self, names: [params]})()
-  adder = builder.make_adder(config, client)
+  adder = builder.make_adder(config, client, on_wait=on_wait)
   actor = Actor(networks, source, seed=0, adder=adder)
   written = 0
   while written < steps:
@@ -89,6 +89,37 @@ def test_rate_limiter_blocks_inserts_that_run_ahead_of_sampling(served):
       break
     writer.join(timeout=0.2)
   assert not writer.is_alive()
+
+
+def test_a_writer_with_on_wait_samples_from_its_own_thread_instead_of_blocking(served):
+  """The single-process runner's case: the thread that writes is the one that samples. The
+  same 300 steps as above, with nobody else sampling, finish because the writer's waits call
+  on_wait, which samples what is due; the table's limiter holds its ratio throughout."""
+  config, env, server, client = served
+  table = builder.table_name(config)
+  calls = []
+
+  def on_wait():
+    calls.append(1)
+    list(client.sample(table, num_samples=16))
+
+  writer = threading.Thread(target=write_episodes, args=(config, env, client, 300, on_wait),
+                            daemon=True)
+  writer.start()
+  writer.join(timeout=60.0)
+  assert not writer.is_alive(), "the writer blocked although on_wait could sample"
+  assert calls, "the rate limiter never held the writer back, so on_wait was not exercised"
+  info = client.server_info()[table].rate_limiter_info
+  inserts, samples = info.insert_stats.completed, info.sample_stats.completed
+  assert inserts >= 95 and samples == 16 * len(calls)
+  assert info.min_diff <= inserts * info.samples_per_insert - samples <= info.max_diff
+
+
+def test_on_wait_gives_up_with_a_clear_error_when_nothing_is_due(served, monkeypatch):
+  config, env, server, client = served
+  monkeypatch.setattr(replay, "STALL_SECONDS", 1.0)
+  with pytest.raises(RuntimeError, match="held this writer's items"):
+    write_episodes(config, env, client, 300, on_wait=lambda: None)
 
 
 def test_inconsistent_replay_config_fails_before_anything_starts():
