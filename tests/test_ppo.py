@@ -114,3 +114,27 @@ def test_ppo_learns_a_one_step_bandit(head_name, best):
   np.testing.assert_allclose(policy.mode()[0], best, atol=0.15)
   if head_name != "gaussian":
     assert float(jnp.min(jnp.max(policy.probs()[0], -1))) > 0.8
+
+
+def test_the_ppo_learner_publishes_the_policy_of_the_step_just_taken():
+  """On-policy: the actors' next batch must come from the current policy. (Off-policy agents
+  publish the step before's, which never waits: tests/test_learner.py.)"""
+  import itertools
+  from bangbang_acme.agents import ppo
+  from bangbang_acme.agents.ppo.config import PPOConfig
+  from bangbang_acme.experiment import load_config
+  networks = ppo.AGENT.make_networks(
+      load_config(None, ["network.policy_layer_sizes=[16]", "network.critic_layer_sizes=[16]"],
+                  agent="ppo", policy="bang_bang"), -np.ones(2), np.ones(2), 3)
+  config = PPOConfig(sequence_length=2, batch_size=8, num_minibatches=2, num_epochs=2)
+  state = ppo.AGENT.init_state(networks, config, jax.random.PRNGKey(0))
+  batch = _on_policy_batch(networks, state.policy_params, lambda a: jnp.sum(a, -1),
+                           jax.random.PRNGKey(1), batch_size=8)
+  learner = ppo.AGENT.make_learner(networks, config, itertools.repeat(batch))
+  for _ in range(2):
+    learner.step()
+    policy, = learner.get_variables(["policy"])
+    latest = jax.device_get(learner.state.policy_params)
+    for a, b in zip(jax.tree_util.tree_leaves(policy), jax.tree_util.tree_leaves(latest)):
+      np.testing.assert_array_equal(a, b)
+  assert int(learner.state.steps) == 2

@@ -91,4 +91,5 @@ class Agent(abc.ABC):
     return learner.Learner(self.init_state(networks, section, jax.random.PRNGKey(seed)),
                            self.update_step(networks, section), iterator,
                            steps_per_update=self.steps_per_update(section), logger=logger,
-                           counter=counter, log_seconds=log_seconds)
+                           counter=counter, log_seconds=log_seconds,
+                           publish_latest=self.on_policy)

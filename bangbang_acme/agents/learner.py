@@ -63,11 +63,14 @@ class Learner:
   step dispatches its update and returns without waiting for it. After each step the policy
   parameters of the step before (already computed) are copied to host memory:
   `get_variables(['policy'])` returns that copy, so an actor's fetch never waits for the
-  device or contends with the update in flight.
+  device or contends with the update in flight. With `publish_latest` (on-policy agents,
+  whose step is a whole update on a batch of fresh trajectories) the copy is of the step just
+  taken: the actors' next batch then comes from the current policy, as PPO's clipping assumes.
   """
 
   def __init__(self, state, update: Callable, iterator: Iterator, *, steps_per_update: int = 1,
-               logger=None, counter=None, log_seconds: float = 0.0):
+               logger=None, counter=None, log_seconds: float = 0.0,
+               publish_latest: bool = False):
     self._iterator = iterator
     self._logger = logger
     self._counter = counter
@@ -79,6 +82,7 @@ class Learner:
     self._steps_since_log = 0
     self._metrics = None
     self._published = jax.device_get(self._state.policy_params)
+    self._publish_latest = publish_latest
 
   def step(self):
     """One update. Returns the metrics when it logged them, else None."""
@@ -86,8 +90,11 @@ class Learner:
     previous = self._state
     self._state, self._metrics = self._sgd(self._state, batch)
     self._steps_since_log += self._steps_per_update
-    # The previous step's output is ready (this step's inputs): copying it does not wait.
-    self._published = jax.device_get(previous.policy_params)
+    # The previous step's output is ready (this step's inputs): copying it does not wait. An
+    # on-policy learner publishes this step's instead (it waits): its next batch must come from
+    # the policy it has now, not the one an update before.
+    self._published = jax.device_get(
+        self._state.policy_params if self._publish_latest else previous.policy_params)
     now = time.time()
     if self._last_log is None or now - self._last_log >= self._log_seconds:
       return self._write(now)
