@@ -235,6 +235,18 @@ def test_algorithms_agents_selects_the_runs_and_other_studies_refuse_it(capsys):
   assert "--agents selects the algorithms study's agents" in capsys.readouterr().err
 
 
+def test_the_algorithms_studys_ppo_runs_are_configs_ppo_toml():
+  from bangbang_acme.experiment import load_config
+  study_ppo, = [spec for spec, _ in STUDIES["algorithms"].runs(base.Options(
+      tasks=["cartpole:swingup"], agents=["ppo"], heads=["bang_bang"], seeds=[0]))]
+  from_study = base.run_config(study_ppo, base.Options(), 1000)
+  from_file = load_config(["configs/cartpole_swingup.toml", "configs/ppo.toml"], [],
+                          policy="bang_bang", seed=0, num_env_steps=1000,
+                          eval_every=from_study.eval_every)
+  assert from_study.agent == "ppo" and tuple(from_study.network.policy_layer_sizes) == (64, 64)
+  assert from_study.to_dict() == from_file.to_dict()
+
+
 def test_penalty_bookkeeping_matches_the_wrappers():
   from bangbang_acme.environments import EnvironmentOptions, make_environment
   options = EnvironmentOptions(action_penalty=0.5, action_difference_penalty=0.3)

@@ -10,7 +10,8 @@ class Algorithms(learning_curves._CurveStudy):
   head, line style per algorithm). MPO's runs are the `heads` study's (the same run
   directories). Budgets per algorithm: SAC and MPO the protocol's per task; PPO, on-policy,
   `PPO_BUDGET_FACTOR` times it (each env step is used for one batch of epochs only, where the
-  off-policy learners replay it: PPO's usual dm_control budgets are several times theirs)."""
+  off-policy learners replay it: PPO's usual dm_control budgets are several times theirs).
+  PPO's networks are 64-64, as in the paper's PPO library (`AGENT_OVERRIDES`)."""
   name = "algorithms"
   doc = "PPO, SAC and MPO per policy head: evaluation return (greedy), mean ± std over seeds"
   tasks = ("cartpole:swingup", "finger:spin", "walker:walk")
@@ -19,6 +20,14 @@ class Algorithms(learning_curves._CurveStudy):
   AGENT_LABELS = {"ppo": "PPO", "sac": "SAC", "mpo": "MPO"}
   AGENT_LINES = {"ppo": ":", "sac": "--", "mpo": "-"}
   PPO_BUDGET_FACTOR = 5
+  # Each agent's settings besides its name: PPO's networks are the paper's PPO library's
+  # (configs/ppo.toml, which tests/test_studies.py keeps equal to these).
+  AGENT_OVERRIDES = {
+      "ppo": ("agent=ppo", "network.policy_layer_sizes=[64,64]",
+              "network.critic_layer_sizes=[64,64]"),
+      "sac": ("agent=sac",),
+      "mpo": (),
+  }
 
   def study_heads(self, options, task):
     return options.pick("heads", self.head_defaults)
@@ -27,8 +36,8 @@ class Algorithms(learning_curves._CurveStudy):
     return options.pick("seeds", (0,) if options.smoke else protocol.DEFAULT_SEEDS)
 
   def variants(self, task):
-    return [(task, task, "base" if agent == "mpo" else agent,
-             () if agent == "mpo" else (f"agent={agent}",)) for agent in self.AGENTS]
+    return [(task, task, "base" if agent == "mpo" else agent, self.AGENT_OVERRIDES[agent])
+            for agent in self.AGENTS]
 
   @classmethod
   def agent_of(cls, variant: str) -> str:
