@@ -123,8 +123,8 @@ def main(argv=None) -> int:
   args = parse_args(argv)
   if args.agents and args.name != "algorithms":
     print(f"bangbang-study: error: --agents selects the algorithms study's agents; the "
-          f"{args.name} study trains MPO only",
-          file=sys.stderr)
+          f"{args.name} study trains MPO only: drop --agents, or run `bangbang-study "
+          "algorithms --agents ...`", file=sys.stderr)
     return 2
   if argv is None:  # a command line: restart with every run's Reverb server on loopback
     from bangbang_acme import loopback
