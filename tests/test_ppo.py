@@ -138,3 +138,53 @@ def test_the_ppo_learner_publishes_the_policy_of_the_step_just_taken():
     for a, b in zip(jax.tree_util.tree_leaves(policy), jax.tree_util.tree_leaves(latest)):
       np.testing.assert_array_equal(a, b)
   assert int(learner.state.steps) == 2
+
+
+def test_kl_early_stopping_freezes_the_policy_and_not_the_value_function():
+  """With a KL threshold that the first step passes, the policy takes exactly that one step on
+  the batch, its Adam moments stay as that step left them, and the value function trains
+  through every epoch exactly as with no early stopping (no gradient-norm clip couples them)."""
+  import functools
+  from bangbang_acme.agents import ppo
+  from bangbang_acme.agents.ppo import learning
+  from bangbang_acme.agents.ppo.config import PPOConfig
+  from bangbang_acme.experiment import load_config
+  networks = ppo.AGENT.make_networks(
+      load_config(None, ["network.policy_layer_sizes=[16]", "network.critic_layer_sizes=[16]"],
+                  agent="ppo", policy="gaussian"), -np.ones(2), np.ones(2), 3)
+
+  def run(kl_threshold, num_epochs=3):
+    config = PPOConfig(sequence_length=2, batch_size=16, num_minibatches=2,
+                       num_epochs=num_epochs, learning_rate=1e-2, max_gradient_norm=1e9,
+                       kl_threshold=kl_threshold)
+    optimizer = learning.make_optimizers(config)
+    state = learning.init_training_state(networks, config, optimizer, jax.random.PRNGKey(0))
+    batch = _on_policy_batch(networks, state.policy_params, lambda a: jnp.sum(a, -1),
+                             jax.random.PRNGKey(1), batch_size=16)
+    step = functools.partial(learning.sgd_step, networks, config, optimizer)
+    return state, batch, step(state, batch)
+
+  initial, _, (stopped, metrics) = run(1e-7)
+  _, _, (free, free_metrics) = run(0.0)
+  assert float(metrics["policy/updated"]) == pytest.approx(1 / 6)
+  assert float(free_metrics["policy/updated"]) == 1.0
+  leaves = jax.tree_util.tree_leaves
+  for a, b in zip(leaves(stopped.critic_params), leaves(free.critic_params)):
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+  # The policy moved, and less far than without early stopping.
+  assert any(np.any(a != b) for a, b in zip(leaves(stopped.policy_params),
+                                            leaves(initial.policy_params)))
+  assert any(np.any(a != b) for a, b in zip(leaves(stopped.policy_params),
+                                            leaves(free.policy_params)))
+  adam_stopped = stopped.opt_state[1][0]
+  adam_initial = initial.opt_state[1][0]
+  # Moments after exactly one policy step: mu = (1 - b1) g, nu = (1 - b2) g^2, so mu^2 / nu
+  # is (1 - b1)^2 / (1 - b2) = 10 wherever g != 0.
+  for mu, nu, mu0 in zip(leaves(adam_stopped.mu["policy"]), leaves(adam_stopped.nu["policy"]),
+                         leaves(adam_initial.mu["policy"])):
+    assert np.all(mu0 == 0)
+    nonzero = np.abs(np.asarray(nu)) > 1e-20
+    np.testing.assert_allclose(np.asarray(mu)[nonzero] ** 2 / np.asarray(nu)[nonzero], 10.0,
+                               rtol=1e-3)
+  with pytest.raises(ValueError, match="kl_threshold"):
+    PPOConfig(kl_threshold=-1.0)

@@ -3,7 +3,11 @@
 Defaults as Stable-Baselines3's PPO for continuous control (2048 transitions per update, 10
 epochs of minibatches of 64, lr 3e-4, clip 0.2, GAE λ 0.95, γ 0.99, value coefficient 0.5,
 gradient norm 0.5), in our items: 32 trajectories of 64 transitions each (65 steps, the last
-bootstrapping the value).
+bootstrapping the value). Early stopping of the policy's updates as the Tonic library's PPO,
+which the paper's PPO runs used: once a minibatch's approximate KL from the behaviour policy
+passes `kl_threshold` (Tonic's 0.015), the policy takes no more steps on that batch; the value
+function goes on through every epoch. Tonic still takes the step of the minibatch whose KL
+passed; here, as Stable-Baselines3's `target_kl`, that step is not taken either.
 """
 from __future__ import annotations
 
@@ -25,6 +29,9 @@ class PPOConfig:
   value_coefficient: float = 0.5
   entropy_coefficient: float = 0.0
   normalize_advantages: bool = True  # per minibatch, over its real steps
+  # Stop the policy's updates on a batch once a minibatch's approximate KL(μ || π), measured
+  # before its step, exceeds this (that step is not taken); 0 turns it off.
+  kl_threshold: float = 0.015
   # The queue holds this many batches of items before the actors wait (on-policy: each item
   # is sampled once, in the order written).
   queue_batches: int = 4
@@ -38,5 +45,8 @@ class PPOConfig:
       raise ValueError(f"ppo.num_minibatches ({self.num_minibatches}) must divide the "
                        f"{transitions} transitions of a batch (ppo.batch_size · "
                        "(ppo.sequence_length - 1))")
+    if self.kl_threshold < 0:
+      raise ValueError(f"ppo.kl_threshold must be >= 0 (0: no early stopping), got "
+                       f"{self.kl_threshold}")
     if not 0.0 < self.clip_epsilon < 1.0 or self.queue_batches < 2:
       raise ValueError("ppo.clip_epsilon must be in (0, 1) and ppo.queue_batches >= 2")

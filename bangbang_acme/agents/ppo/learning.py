@@ -1,6 +1,7 @@
 """The PPO learner's state and one pure update, `sgd_step(state, batch)`: GAE on a batch of
 trajectories (`agents.base.SequenceBatch`, each item T steps of one actor's episode), then
-`num_epochs` passes of shuffled minibatches of the clipped surrogate, value and entropy losses.
+`num_epochs` passes of shuffled minibatches of the clipped surrogate, value and entropy losses,
+the policy's part stopped early once a minibatch's approximate KL passes `kl_threshold`.
 The behaviour log-probabilities the actors stored are the old policy's (each actor acts with
 parameters at most `variable_update_period` steps old; the ratio corrects for the rest).
 """
@@ -79,25 +80,49 @@ def sgd_step(networks: Networks, config: PPOConfig, optimizer, state: TrainingSt
   grad_fn = jax.value_and_grad(minibatch_loss, has_aux=True)
 
   def minibatch(carry, indices):
-    params, opt_state = carry
+    params, opt_state, train_policy = carry
     (_, metrics), grads = grad_fn(params, networks, config,
                                   jax.tree_util.tree_map(lambda x: x[indices], data))
-    updates, opt_state = optimizer.update(grads, opt_state)
+    if config.kl_threshold > 0:  # measured before this step: no step starts beyond it
+      train_policy = train_policy & (metrics["policy/approx_kl"] <= config.kl_threshold)
+    # A stopped policy has no gradient (the norm clip sees the critic's alone), takes no step
+    # and keeps its optimiser moments; only Adam's shared step count moves on.
+    grads["policy"] = jax.tree_util.tree_map(lambda g: g * train_policy, grads["policy"])
+    updates, new_opt_state = optimizer.update(grads, opt_state)
+    updates["policy"] = jax.tree_util.tree_map(lambda u: u * train_policy, updates["policy"])
+    opt_state = _keep_policy_moments(new_opt_state, opt_state, train_policy)
     metrics["grad_norm"] = optax.global_norm(grads)
-    return (optax.apply_updates(params, updates), opt_state), metrics
+    metrics["policy/updated"] = train_policy.astype(jnp.float32)
+    return (optax.apply_updates(params, updates), opt_state, train_policy), metrics
 
   def epoch(carry, key):
     order = jax.random.permutation(key, n).reshape(config.num_minibatches, size)
     return jax.lax.scan(minibatch, carry, order)
 
   params = {"policy": state.policy_params, "critic": state.critic_params}
-  (params, opt_state), metrics = jax.lax.scan(
-      epoch, (params, state.opt_state), jax.random.split(shuffle_key, config.num_epochs))
+  (params, opt_state, _), metrics = jax.lax.scan(
+      epoch, (params, state.opt_state, jnp.ones((), bool)),
+      jax.random.split(shuffle_key, config.num_epochs))
+  updated = metrics["policy/updated"]                     # [epochs, minibatches]
+  # The KL the policy ended with: the first minibatch measured after its last step.
+  last_kl = metrics["policy/approx_kl"].reshape(-1)[
+      jnp.minimum(jnp.sum(updated).astype(jnp.int32), updated.size - 1)]
   metrics = jax.tree_util.tree_map(jnp.mean, metrics)
+  metrics["policy/final_approx_kl"] = last_kl
   metrics["q/mean"] = losses.masked_mean(data["value"], data["mask"])
   metrics["q/target_mean"] = losses.masked_mean(data["target"], data["mask"])
   return TrainingState(params["policy"], params["critic"], opt_state, key,
                        state.steps + 1), metrics
+
+
+def _keep_policy_moments(new, old, train_policy):
+  """`new` optimiser state, except that its entries under a "policy" key are `old`'s while the
+  policy is stopped."""
+  def select(path, a, b):
+    if any(getattr(k, "key", None) == "policy" for k in path):
+      return jnp.where(train_policy, a, b)
+    return a
+  return jax.tree_util.tree_map_with_path(select, new, old)
 
 
 def make_learner(networks: Networks, config: PPOConfig, iterator, *, seed: int = 0,
