@@ -7,8 +7,9 @@ reproduce MuJoCo's step: its Euler integrator treats joint damping implicitly, s
     theta' = theta + h omega'
 
 (`tests/test_pendulum.py` checks this against `physics.step()` to 1e-9). theta = 0 is upright;
-the task's reward is 1 while cos(theta') >= cos(8 deg), else 0. An action cost c |u|^p is
-subtracted: none is the minimum-state (MS) problem, p = 1 minimum fuel (MF), p = 2 minimum energy
+the task's reward is 1 while cos(theta') >= cos(8 deg), else 0 (dm_control's swing-up); the
+dense reward is uprightness (1 + cos(theta'))/2, dm_control's cartpole shaping term and the
+paper's dense pendulum (`pendulum:swingup_dense`). An action cost c |u|^p is subtracted: none is the minimum-state (MS) problem, p = 1 minimum fuel (MF), p = 2 minimum energy
 (ME).
 """
 from __future__ import annotations
@@ -61,9 +62,11 @@ def wrap(theta):
   return (np.asarray(theta) + np.pi) % (2 * np.pi) - np.pi
 
 
-def reward(theta_next, u, cost: str = "MS", scale: float = 0.5):
-  """The task's reward at the next state minus the action cost `scale * |u|^p`."""
-  r = (np.cos(theta_next) >= COSINE_BOUND).astype(np.float64)
+def reward(theta_next, u, cost: str = "MS", scale: float = 0.5, dense: bool = False):
+  """The task's reward at the next state (sparse, or `dense`) minus the action cost
+  `scale * |u|^p`."""
+  cosine = np.cos(theta_next)
+  r = (1 + cosine) / 2 if dense else (cosine >= COSINE_BOUND).astype(np.float64)
   p = COSTS[cost]
   return r - scale * np.abs(np.clip(u, -1, 1)) ** p if p else r
 
@@ -110,18 +113,18 @@ class Solution:
 
 def value_iteration(dynamics: Dynamics, grid: Grid, cost: str = "MS", discount: float = 0.99,
                     scale: float = 0.5, tolerance: float = 1e-4, max_iterations: int = 5000,
-                    repeat: int = 1) -> Solution:
+                    repeat: int = 1, dense: bool = False) -> Solution:
   """V(s) = max_u r(s, u) + discount V(f(s, u)) on `grid`, until the Bellman residual (max norm)
   is below `tolerance`. Ties between actions go to the smallest |u| (the grid of actions is
   searched from 0 outwards), so a bang-bang map is not an artefact of tie-breaking.
 
   With `repeat` > 1 a decision holds u for that many physics steps, and r sums their rewards
-  (the environment's action repeat); `discount` is per decision."""
+  (the environment's action repeat); `discount` is per decision. `dense` picks the dense reward."""
   theta, omega, u = np.meshgrid(grid.thetas, grid.omegas, grid.actions, indexing="ij")
   theta_next, omega_next, rewards = theta, omega, 0.0
   for _ in range(repeat):
     theta_next, omega_next = dynamics.step(theta_next, omega_next, u)
-    rewards = rewards + reward(theta_next, u, cost, scale)        # [A, W, U]
+    rewards = rewards + reward(theta_next, u, cost, scale, dense)  # [A, W, U]
   index, weight = _interpolation(grid, theta_next, omega_next)    # [4, A, W, U]
   order = np.argsort(np.abs(grid.actions), kind="stable")         # 0 first, then outwards
   values = np.zeros((len(grid.thetas), len(grid.omegas)))

@@ -30,12 +30,29 @@ def test_equations_match_mujoco_steps(physics):
     assert env.task.get_reward(env.physics) == pendulum.reward(theta_next, u)
 
 
+def test_dense_task_pays_the_uprightness_that_value_iteration_solves():
+  env = make_environment("pendulum:swingup_dense", seed=0)
+  dense = env
+  while hasattr(dense, "_environment"):
+    dense = dense._environment
+  rng = np.random.default_rng(1)
+  for _ in range(50):
+    theta = rng.uniform(-np.pi, np.pi)
+    with dense.physics.reset_context():
+      dense.physics.data.qpos[0] = theta
+    assert dense.task.get_reward(dense.physics) == pytest.approx(
+        pendulum.reward(theta, 0.0, dense=True), abs=1e-12)
+  assert pendulum.reward(0.0, 0.0, dense=True) == 1.0
+  assert pendulum.reward(np.pi, 0.0, dense=True) == pytest.approx(0.0)
+  assert make_environment("pendulum:swingup_dense", seed=0).observation_spec().shape == (3,)
+
+
 @pytest.fixture(scope="module")
 def solutions(physics):
   dynamics = pendulum.Dynamics.from_physics(physics)
   grid = pendulum.Grid.make(41, 41, 10.0, 11)
   return {cost: pendulum.value_iteration(dynamics, grid, cost, scale=optimal_control.COST_SCALE,
-                                         tolerance=1e-3) for cost in pendulum.COSTS}
+                                         tolerance=1e-3, dense=True) for cost in pendulum.COSTS}
 
 
 def test_value_iteration_converges_to_the_expected_kind_of_policy(solutions):
@@ -48,6 +65,7 @@ def test_value_iteration_converges_to_the_expected_kind_of_policy(solutions):
 
 
 def test_value_iteration_policy_swings_up_in_the_task(solutions, physics):
+  """Its return is counted in dm_control's sparse reward: upright within 8 degrees."""
   env = make_environment("pendulum:swingup", seed=1)
   actor = optimal_control.GridPolicy(solutions["MS"], optimal_control.orientation_sign(physics))
   trajectory, = runs.rollout(env, actor, 1)

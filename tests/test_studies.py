@@ -120,7 +120,7 @@ def test_report_of_the_committed_fixture(tmp_path):
 def test_report_errors_say_what_to_do(tmp_path):
   result = study("heads", "--report", "--out", str(tmp_path), check=False)
   assert result.returncode == 2 and "holds no manifest.json" in result.stderr
-  result = study("pendulum", "--report", "--out", str(tmp_path), check=False)
+  result = study("penalties", "--report", "--out", str(tmp_path), check=False)
   assert result.returncode == 2 and "cannot redraw" in result.stderr
 
 
@@ -288,6 +288,17 @@ def test_pendulum_smoke(out):
   assert vi["MS"]["extreme"] > 0.9
   assert vi["MF"]["zero"] > vi["MS"]["zero"] + 0.05
   assert vi["ME"]["interior"] > vi["MS"]["interior"] + 0.1
+  assert "SMOKE" in table
+  # --report redraws the same table from the folder alone (maps and value iteration included).
+  import shutil
+  copy = os.path.join(out, "copy")
+  shutil.copytree(directory, os.path.join(copy, "pendulum"))
+  os.remove(os.path.join(copy, "pendulum", "pendulum.png"))
+  result = study("pendulum", "--report", "--out", copy)
+  assert "training" not in result.stdout
+  redrawn_directory, redrawn, redrawn_table = outputs(copy, "pendulum")
+  assert_png(os.path.join(redrawn_directory, "pendulum.png"))
+  assert redrawn_table == table and redrawn == results
   assert "| ME | value iteration |" in table
 
 

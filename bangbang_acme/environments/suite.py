@@ -70,9 +70,10 @@ class EnvironmentOptions:
 def available_tasks() -> list[str]:
   """Every dm_control suite task and this project's point-mass tasks, as 'domain:task'."""
   from dm_control import suite
-  from bangbang_acme.environments import cartpole_dense, pointmass
+  from bangbang_acme.environments import cartpole_dense, pendulum_dense, pointmass
   return ([f"{d}:{t}" for d, t in suite.ALL_TASKS] + [f"pointmass:{t}" for t in pointmass.TASKS]
-          + [f"cartpole:{t}" for t in cartpole_dense.TASKS])
+          + [f"cartpole:{t}" for t in cartpole_dense.TASKS]
+          + [f"pendulum:{t}" for t in pendulum_dense.TASKS])
 
 
 def parse_task(task: str) -> tuple[str, str]:
@@ -93,7 +94,8 @@ def make_environment(task: str, *, seed: int,
   Args:
     task: 'domain:task', e.g. 'cartpole:swingup', 'walker:walk', 'pendulum:swingup', or one of
       this project's `pointmass:explore` and `pointmass:circles` (environments/pointmass.py)
-      and `cartpole:swingup_dense` (environments/cartpole_dense.py).
+      `cartpole:swingup_dense` (environments/cartpole_dense.py) and `pendulum:swingup_dense`
+      (environments/pendulum_dense.py).
     seed: seeds the physics' initial states and every random disturbance.
     options: an `EnvironmentOptions`; keyword `overrides` replace its fields.
 
@@ -114,6 +116,9 @@ def make_environment(task: str, *, seed: int,
   elif task == "cartpole:swingup_dense":
     from bangbang_acme.environments import cartpole_dense
     env = cartpole_dense.load(name, random=int(physics_seed))
+  elif task == "pendulum:swingup_dense":
+    from bangbang_acme.environments import pendulum_dense
+    env = pendulum_dense.load(name, random=int(physics_seed))
   else:
     env = suite.load(domain, name, task_kwargs={"random": int(physics_seed)})
   if options.physics:
