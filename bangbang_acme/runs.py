@@ -34,6 +34,7 @@ from bangbang_acme.run_dir import RunDirError, atomic_write
 
 COUNTER_FILE = "counter.json"
 PROVENANCE_FILE = "provenance.json"
+LOCK_FILE = ".lock"
 RUNNERS = ("local", "distributed")
 PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -54,10 +55,43 @@ def _completed(config_dict: dict) -> dict:
     return config_dict  # a key since removed: compared as it is, and refused as different
 
 
-def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool):
+_LOCKS: dict = {}  # run directory -> the open lock file this process holds
+
+
+def lock_run_dir(run_dir: str):
+  """Takes `run_dir`'s lock for the rest of this process's life (a second call in the same
+  process keeps the one it has), so that two trainers never write one run. The operating
+  system drops the lock when the process ends, however it ends: a killed run leaves none
+  behind. A clear RunDirError when another process holds it."""
+  import fcntl
+  key = os.path.realpath(run_dir)
+  if key in _LOCKS:
+    return
+  path = os.path.join(run_dir, LOCK_FILE)
+  handle = open(path, "a+")
+  try:
+    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+  except OSError:
+    handle.seek(0)
+    holder = handle.read().strip() or "?"
+    handle.close()
+    raise RunDirError(
+        f"another process (pid {holder}) is training in {run_dir}: wait for it to finish, stop "
+        f"it (kill -INT {holder} writes its final checkpoints), or choose another --run_dir"
+    ) from None
+  handle.seek(0)
+  handle.truncate()
+  handle.write(f"{os.getpid()}\n")
+  handle.flush()
+  _LOCKS[key] = handle
+
+
+def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool, lock: bool = True):
   """Checks that `run_dir` may hold this run (a new run needs an unused directory; a resumed one
-  the same config, up to run length), saves the config, and returns the newest good learner
-  checkpoint (a `checkpoint.Checkpoint`), or None. Creates nothing when it raises."""
+  the same config, up to run length), takes its lock (`lock_run_dir`, unless `lock` is False:
+  a process that only writes the config for others), saves the config, and returns the newest
+  good learner checkpoint (a `checkpoint.Checkpoint`), or None. Writes nothing but the lock
+  file when it raises."""
   has_run = os.path.exists(os.path.join(run_dir, "config.json"))
   if resume and not has_run:
     raise FileExistsError(f"{run_dir} holds no run to resume (no config.json)")
@@ -72,6 +106,8 @@ def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool):
         f"in {run_dir}/config.json")
   try:
     os.makedirs(run_dir, exist_ok=True)
+    if lock:
+      lock_run_dir(run_dir)
     save_config(config, os.path.join(run_dir, "config.json"))
     record_provenance(run_dir, resumed_from=saved.meta.get("counts") if saved else None)
   except OSError as e:

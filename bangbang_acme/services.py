@@ -131,7 +131,8 @@ def _init(args, extra) -> int:
   flags.resume = os.path.exists(os.path.join(args.run_dir, "config.json"))
   try:
     config, _ = cli._experiment(flags, "bangbang-node init")
-    saved = prepare_run_dir(config, args.run_dir, flags.resume)
+    # The services train, each in a container of its own: this one-shot process holds no lock.
+    saved = prepare_run_dir(config, args.run_dir, flags.resume, lock=False)
   except (ValueError, FileExistsError, checkpoint.CheckpointError, RunDirError) as e:
     return _fail(e)
   os.makedirs(os.path.join(args.run_dir, "nodes"), exist_ok=True)

@@ -144,3 +144,48 @@ def test_task_loads_its_config_file_and_config_files_stack(capsys):
   # Errors name the program.
   assert cli.main(["--task", "walker:walk", "--set", "mpo.batchsize=3", "--print_config"]) == 2
   assert "bangbang-train: error: unknown config key 'mpo.batchsize'" in capsys.readouterr().err
+
+
+def _hold_lock(run_dir):
+  """A process that takes the run directory's lock, says so, and waits to be killed."""
+  code = ("import sys, time; from bangbang_acme import runs; runs.lock_run_dir(sys.argv[1]); "
+          "print('locked', flush=True); time.sleep(600)")
+  holder = subprocess.Popen([sys.executable, "-c", code, str(run_dir)], stdout=subprocess.PIPE,
+                            text=True)
+  assert holder.stdout.readline().strip() == "locked"
+  return holder
+
+
+@pytest.mark.parametrize("runner", sorted(RUNNERS))
+def test_a_run_directory_another_process_trains_in_is_a_clear_error(tmp_path, runner):
+  run_dir = tmp_path / "run"
+  run_dir.mkdir()
+  save_config(load_config("configs/smoke.toml"), str(run_dir / "config.json"))
+  before = (run_dir / "config.json").read_text()
+  holder = _hold_lock(run_dir)
+  try:
+    out = run(runner, "--resume", "--run_dir", str(run_dir))
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert f"another process (pid {holder.pid}) is training in" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert (run_dir / "config.json").read_text() == before
+    assert sorted(os.listdir(run_dir)) == [".lock", "config.json"]
+  finally:
+    holder.kill()
+    holder.wait()
+
+
+def test_the_lock_of_a_killed_process_is_gone(tmp_path):
+  """SIGKILL leaves no stale lock: the next trainer takes it; the same process may take it again."""
+  from bangbang_acme import runs
+  from bangbang_acme.run_dir import RunDirError
+  holder = _hold_lock(tmp_path)
+  try:
+    with pytest.raises(RunDirError, match=f"pid {holder.pid}"):
+      runs.lock_run_dir(str(tmp_path))
+  finally:
+    holder.kill()
+    holder.wait()
+  runs.lock_run_dir(str(tmp_path))
+  runs.lock_run_dir(str(tmp_path))  # this process holds it already
+  assert (tmp_path / runs.LOCK_FILE).read_text().strip() == str(os.getpid())
