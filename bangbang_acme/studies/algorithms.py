@@ -11,7 +11,8 @@ class Algorithms(learning_curves._CurveStudy):
   directories). Budgets per algorithm: SAC and MPO the protocol's per task; PPO, on-policy,
   `PPO_BUDGET_FACTOR` times it (each env step is used for one batch of epochs only, where the
   off-policy learners replay it: PPO's usual dm_control budgets are several times theirs).
-  PPO's networks are 64-64, as in the paper's PPO library (`AGENT_OVERRIDES`)."""
+  PPO's networks and update scheme are the paper's PPO library's (Tonic: 64-64, 80 full-batch
+  iterations of 4096 transitions, KL early stop at 0.015, λ 0.97; `AGENT_OVERRIDES`)."""
   name = "algorithms"
   doc = "PPO, SAC and MPO per policy head: evaluation return (greedy), mean ± std over seeds"
   tasks = ("cartpole:swingup", "finger:spin", "walker:walk")
@@ -20,11 +21,13 @@ class Algorithms(learning_curves._CurveStudy):
   AGENT_LABELS = {"ppo": "PPO", "sac": "SAC", "mpo": "MPO"}
   AGENT_LINES = {"ppo": ":", "sac": "--", "mpo": "-"}
   PPO_BUDGET_FACTOR = 5
-  # Each agent's settings besides its name: PPO's networks are the paper's PPO library's
+  # Each agent's settings besides its name: PPO's are the paper's PPO library's
   # (configs/ppo.toml, which tests/test_studies.py keeps equal to these).
   AGENT_OVERRIDES = {
       "ppo": ("agent=ppo", "network.policy_layer_sizes=[64,64]",
-              "network.critic_layer_sizes=[64,64]"),
+              "network.critic_layer_sizes=[64,64]", "ppo.batch_size=64",
+              "ppo.num_minibatches=1", "ppo.num_epochs=80", "ppo.gae_lambda=0.97",
+              "ppo.kl_threshold=0.015"),
       "sac": ("agent=sac",),
       "mpo": (),
   }

@@ -3,11 +3,16 @@
 Defaults as Stable-Baselines3's PPO for continuous control (2048 transitions per update, 10
 epochs of minibatches of 64, lr 3e-4, clip 0.2, GAE λ 0.95, γ 0.99, value coefficient 0.5,
 gradient norm 0.5), in our items: 32 trajectories of 64 transitions each (65 steps, the last
-bootstrapping the value). Early stopping of the policy's updates as the Tonic library's PPO,
-which the paper's PPO runs used: once a minibatch's approximate KL from the behaviour policy
-passes `kl_threshold` (Tonic's 0.015), the policy takes no more steps on that batch; the value
-function goes on through every epoch. Tonic still takes the step of the minibatch whose KL
-passed; here, as Stable-Baselines3's `target_kl`, that step is not taken either.
+bootstrapping the value).
+
+The paper's PPO runs used the Tonic library, whose update is another scheme: 4096 transitions,
+80 iterations on the whole batch, the policy's iterations stopped once its approximate KL from
+the behaviour policy passes 0.015 (the value function goes on), GAE λ 0.97. `configs/ppo.toml`
+sets that scheme in these keys (64 items of 64 transitions, `num_minibatches` 1, `num_epochs`
+80, `kl_threshold` 0.015); `kl_threshold` 0, the default, turns the early stop off (SB3's
+`target_kl` None: with 320 minibatch steps of 64 a batch, a 0.015 stop leaves the policy 1–10 %
+of them, docs/results-ppo.md). Tonic still takes the step of the iteration whose KL passed;
+here, as SB3's `target_kl`, that step is not taken.
 """
 from __future__ import annotations
 
@@ -31,7 +36,7 @@ class PPOConfig:
   normalize_advantages: bool = True  # per minibatch, over its real steps
   # Stop the policy's updates on a batch once a minibatch's approximate KL(μ || π), measured
   # before its step, exceeds this (that step is not taken); 0 turns it off.
-  kl_threshold: float = 0.015
+  kl_threshold: float = 0.0
   # The queue holds this many batches of items before the actors wait (on-policy: each item
   # is sampled once, in the order written).
   queue_batches: int = 4
