@@ -10,7 +10,7 @@ The paper's PPO runs used the Tonic library, whose update is another scheme: 409
 the behaviour policy passes 0.015 (the value function goes on), GAE λ 0.97. `configs/ppo.toml`
 sets that scheme in these keys (64 items of 64 transitions, `num_minibatches` 1, `num_epochs`
 80, `kl_threshold` 0.015); `kl_threshold` 0, the default, turns the early stop off (SB3's
-`target_kl` None: with 320 minibatch steps of 64 a batch, a 0.015 stop leaves the policy 1–10 %
+`target_kl` None: with 320 minibatch steps of 64 a batch, a 0.015 stop leaves the policy 13 %
 of them, docs/results-ppo.md). Tonic still takes the step of the iteration whose KL passed;
 here, as SB3's `target_kl`, that step is not taken.
 """
