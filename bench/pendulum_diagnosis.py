@@ -60,6 +60,8 @@ def draw(out):
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
   names = sorted(d for d in os.listdir(out) if os.path.isdir(os.path.join(out, d)))
+  if not names:
+    raise SystemExit(f"{out} holds no runs' logs: give --runs RUN_DIR ... first (without --report)")
   panels = [("evaluation return (greedy)", "evaluator", "env_steps", "return_mean"),
             ("mean Q of replayed states", "learner", "learner_steps", "q/mean"),
             ("policy stddev", "learner", "learner_steps", "policy/stddev"),
