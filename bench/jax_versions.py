@@ -18,6 +18,8 @@ import sys
 
 import numpy as np
 
+from bangbang_acme.cli import HelpFormatter
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LINE = re.compile(r"(\w+) sizes, (\w+): sgd_step ([\d.]+) ms = ([\d.]+) steps/s; ([\d.]+) "
                   r"GFLOP/step -> (\d+) GFLOP/s = ([\d.]+) of the matmul peak \((\d+) GFLOP/s\)")
@@ -42,10 +44,11 @@ def measure(python: str, head: str, size: str, steps: int) -> dict:
 
 
 def main(argv=None):
-  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--other", required=True, help="the second install's Python")
-  parser.add_argument("--heads", nargs="+", default=["gaussian", "bang_bang"])
-  parser.add_argument("--sizes", nargs="+", default=["walker"])
+  parser.add_argument("--heads", nargs="+", default=["gaussian", "bang_bang"], help="policy heads")
+  parser.add_argument("--sizes", nargs="+", default=["walker"], help="network sizes")
   parser.add_argument("--rounds", type=int, default=3, help="alternating rounds per row")
   parser.add_argument("--steps", type=int, default=20, help="calls per timed block")
   args = parser.parse_args(argv)

@@ -16,6 +16,8 @@ import os
 
 import numpy as np
 
+from bangbang_acme.cli import HelpFormatter
+
 LEARNER = ("learner_steps", "q/mean", "dual/temperature", "policy/stddev", "policy/saturation",
            "kl/mean")
 THIN = 10
@@ -98,9 +100,10 @@ def draw(out):
 
 
 def main(argv=None):
-  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+  parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                   formatter_class=HelpFormatter)
   parser.add_argument("--runs", nargs="*", default=[], help="run directories to keep and draw")
-  parser.add_argument("--out", required=True)
+  parser.add_argument("--out", required=True, help="the folder of kept logs, figure and table")
   parser.add_argument("--report", action="store_true", help="redraw from --out alone")
   args = parser.parse_args(argv)
   os.makedirs(args.out, exist_ok=True)
