@@ -2,7 +2,7 @@
 swing-up (1 within 8 degrees of upright, c = 0.05) beside the dense swing-up the study now uses
 (c = 0.5), per cost (MS / MF / ME), Gaussian head, from the runs' own logs.
 
-Keeps, per run, a thinned copy of the logs it draws (`<out>/<run>/{evaluator,learner,actor}.csv`,
+Keeps, per run, a thinned copy of the logs it draws (`<out>/<run>/logs/{evaluator,learner,actor}.csv`,
 the learner's every 10th row of the columns below), so `--report` redraws from `<out>` alone:
 
   .venv/bin/python bench/pendulum_diagnosis.py --runs RUN_DIR ... --out docs/results/pendulum-diagnosis
@@ -16,17 +16,12 @@ import os
 
 import numpy as np
 
+from bangbang_acme import runs
 from bangbang_acme.cli import HelpFormatter
 
 LEARNER = ("learner_steps", "q/mean", "dual/temperature", "policy/stddev", "policy/saturation",
            "kl/mean")
 THIN = 10
-
-
-def read(path):
-  with open(path) as f:
-    rows = list(csv.DictReader(f))
-  return {k: np.asarray([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
 
 
 def write(path, columns: dict, every: int = 1):
@@ -40,11 +35,9 @@ def write(path, columns: dict, every: int = 1):
 
 def keep(run_dir, out):
   name = os.path.basename(os.path.normpath(run_dir))
-  target = os.path.join(out, name)
+  target = os.path.join(out, name, "logs")
   os.makedirs(target, exist_ok=True)
-  logs = os.path.join(run_dir, "logs")
-  evaluator, actor, learner = (read(os.path.join(logs, f"{n}.csv"))
-                               for n in ("evaluator", "actor", "learner"))
+  evaluator, actor, learner = (runs.read_log(run_dir, n) for n in ("evaluator", "actor", "learner"))
   write(os.path.join(target, "evaluator.csv"),
         {k: evaluator[k] for k in ("env_steps", "return_mean")})
   write(os.path.join(target, "actor.csv"), {k: actor[k] for k in ("env_steps", "episode_return")})
@@ -73,7 +66,7 @@ def draw(out):
   rows = []
   for name in names:
     reward, cost = label(name)
-    logs = {n: read(os.path.join(out, name, f"{n}.csv")) for n in ("evaluator", "learner", "actor")}
+    logs = {n: runs.read_log(os.path.join(out, name), n) for n in ("evaluator", "learner", "actor")}
     for ax, (title, log, x, y) in zip(axes, panels):
       ax.plot(logs[log][x], logs[log][y], color=colours[cost],
               ls="-" if reward == "dense" else "--", label=f"{reward} {cost}")
