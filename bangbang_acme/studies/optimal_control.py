@@ -138,7 +138,11 @@ class Pendulum:
   def draw(self, out_dir):
     import json
     specs, manifest = base.read_manifest(out_dir)
-    with open(os.path.join(out_dir, "value_iteration.json")) as f:
+    path = os.path.join(out_dir, "value_iteration.json")
+    if not os.path.exists(path):
+      raise ValueError(f"{out_dir} holds no value_iteration.json (a pendulum folder from before "
+                       "the study kept its data): run the study without --report to remake it")
+    with open(path) as f:
       solutions = json.load(f)
     maps_of = {}
     for spec, _ in specs:
