@@ -42,8 +42,12 @@ PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # ----------------------------------------------------------------------------- writing a run
 
 def _resumable(config_dict: dict) -> dict:
+  """What a resumed run must keep: every key but the budget's, and of the agents' sections only
+  the trained agent's (a change to another agent's defaults does not change this run)."""
+  from bangbang_acme import agents
   plain = json.loads(json.dumps(config_dict))  # tuples -> lists, as in config.json
-  return {k: v for k, v in plain.items() if k not in BUDGET_KEYS}
+  unused = set(agents.config_sections()) - {plain.get("agent", agents.DEFAULT)}
+  return {k: v for k, v in plain.items() if k not in BUDGET_KEYS and k not in unused}
 
 
 def _completed(config_dict: dict) -> dict:
@@ -99,11 +103,13 @@ def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool, lock: 
     raise FileExistsError(f"{run_dir} already holds a run; pass --resume to continue it or "
                           "choose another --run_dir")
   saved = checkpoint.latest(os.path.join(run_dir, "checkpoints")) if resume else None
-  if saved is not None and _resumable(_completed(saved.meta["config"])) != _resumable(
-      config.to_dict()):
-    raise checkpoint.CheckpointError(
-        f"checkpoint {saved.path} was written with a different config; resume with the config "
-        f"in {run_dir}/config.json")
+  if saved is not None:
+    before, now = _resumable(_completed(saved.meta["config"])), _resumable(config.to_dict())
+    if before != now:
+      changed = [k for k in sorted(set(before) | set(now)) if before.get(k) != now.get(k)]
+      raise checkpoint.CheckpointError(
+          f"checkpoint {saved.path} was written with a different config ({', '.join(changed)} "
+          f"differ); resume with the config in {run_dir}/config.json")
   try:
     os.makedirs(run_dir, exist_ok=True)
     if lock:

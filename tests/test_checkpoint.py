@@ -114,3 +114,24 @@ def test_a_run_saved_before_a_config_key_existed_resumes(tmp_path):
   assert saved.meta["counts"]["env_steps"] == 10
   with pytest.raises(checkpoint.CheckpointError, match="different config"):
     runs.prepare_run_dir(load_config("configs/smoke.toml", ["seed=4"]), run_dir, resume=True)
+
+
+def test_a_run_resumes_when_only_another_agents_section_changed(tmp_path):
+  """An MPO run resumes after a PPO default changed (the sections of agents it does not train
+  are not its config); a change to its own agent's section is refused, and named."""
+  import numpy as np
+  from bangbang_acme import checkpoint, runs
+  from bangbang_acme.experiment import load_config
+  config = load_config("configs/smoke.toml")
+  assert config.agent == "mpo"
+  run_dir = str(tmp_path / "run")
+  runs.prepare_run_dir(config, run_dir, resume=False)
+  old = config.to_dict()
+  old["ppo"] = dict(old["ppo"], kl_threshold=0.015)  # another agent's default, since changed
+  checkpoint.save(os.path.join(run_dir, "checkpoints"), 5, {"learner": {"w": np.zeros(2)}},
+                  {"runner": "local", "config": old, "counts": {"env_steps": 10}})
+  saved = runs.prepare_run_dir(config, run_dir, resume=True)
+  assert saved.meta["counts"]["env_steps"] == 10
+  own = load_config("configs/smoke.toml", ["mpo.num_samples=7"])
+  with pytest.raises(checkpoint.CheckpointError, match=r"different config \(mpo differ\)"):
+    runs.prepare_run_dir(own, run_dir, resume=True)
