@@ -320,6 +320,20 @@ def test_pointmass_smoke(out):
         assert curve[-1] == visits.coverage() > 0  # the run's own record, all of it counted
         assert entry["visits"] == [visits.steps] and visits.steps >= 1000  # 250 steps x 4
   assert "| pointmass:circles | quadratic | Bang-Bang | 1 |" in table
+  # The folder keeps each run's grids; --report redraws the same table and numbers from it.
+  import json
+  import shutil
+  kept = os.path.join(directory, "runs", base.RunSpec("pointmass:circles", "bang_bang", 0).key,
+                      "visits.json")
+  with open(kept) as f:
+    grids = json.load(f)
+  assert sum(map(sum, grids["late_density"])) <= sum(map(sum, grids["counts"]))
+  copy = os.path.join(out, "copy")
+  shutil.copytree(directory, os.path.join(copy, "pointmass"))
+  result = study("pointmass", "--report", "--out", copy)
+  assert "training" not in result.stdout
+  _, redrawn, redrawn_table = outputs(copy, "pointmass")
+  assert redrawn_table == table and redrawn == results
 
 
 def test_cloning_smoke(out):
