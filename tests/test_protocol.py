@@ -4,7 +4,7 @@ import os
 import pytest
 
 from bangbang_acme.environments import parse_task
-from bangbang_acme.studies import base, learning_curves, protocol
+from bangbang_acme.studies import base, learning_curves, progress, protocol
 
 
 def test_protocol_file_names_real_tasks_heads_and_config_files():
@@ -65,7 +65,7 @@ def test_status_lists_missing_and_partial_runs(tmp_path):
   os.makedirs(os.path.join(partial, "logs"))
   with open(os.path.join(partial, "logs", "actor_0.csv"), "w") as f:
     f.write("env_steps,time\n1000,100.0\n2000,110.0\n")
-  text = base.status(options, specs)
+  text = progress.status(options, specs)
   assert "partial 0/300,000 env steps" in text and "missing" in text
   assert "0/2 runs done" in text and "walker:walk 100 env steps/s" in text
   assert "about 1.7 h left" in text  # 600k env steps at its own 100/s

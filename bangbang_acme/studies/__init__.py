@@ -19,7 +19,7 @@ import time
 
 from bangbang_acme import cli, heads, runs
 from bangbang_acme.studies import (algorithms, base, behaviour, distillation, exploration,
-                                   learning_curves, optimal_control)
+                                   learning_curves, optimal_control, progress)
 
 
 STUDIES = {study.name: study for study in (
@@ -147,7 +147,7 @@ def main(argv=None) -> int:
     if args.status:
       if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; studies: {', '.join(STUDIES)}")
-      print(base.status(options, STUDIES[args.name].runs(options)))
+      print(progress.status(options, STUDIES[args.name].runs(options)))
       return 0
     run_study(args.name, options, log=lambda m: print(m, flush=True), report=args.report)
   except base.StudyInterrupted as e:

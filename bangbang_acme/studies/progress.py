@@ -1,0 +1,91 @@
+"""How far a study's runs have got: `--status` (done / partial / missing per run) and the time
+left, from each task's measured env steps per second."""
+from __future__ import annotations
+
+import json
+import os
+from typing import Optional
+
+import numpy as np
+
+from bangbang_acme import runs
+from bangbang_acme.experiment import CONFIGS
+from bangbang_acme.studies.base import Options, env_steps_done, latest_checkpoint, run_dir
+
+PROBES = os.path.join(os.path.dirname(CONFIGS), "docs", "results", "task-cost", "probes.jsonl")
+# (a checkout's; an installed package has none, and --status then estimates from its runs only)
+
+
+def probed_rates(path: str = PROBES) -> dict:
+  """(task, head) -> env steps/s that bench/task_cost.py measured on an idle machine."""
+  rates = {}
+  try:
+    with open(path) as f:
+      for line in f:
+        if line.strip():
+          entry = json.loads(line)
+          rates[(entry["task"], entry["head"])] = float(entry["env_steps_per_second"])
+  except (OSError, ValueError, KeyError):
+    pass
+  return rates
+
+
+def env_steps_per_second(directory: str) -> Optional[float]:
+  """The run's own env steps per wall-clock second, from its actor logs (each stretch between a
+  start and a stop counted apart, so the time between sessions is not)."""
+  logs = os.path.join(directory, "logs")
+  if not os.path.isdir(logs):
+    return None
+  rows = []
+  for name in os.listdir(logs):
+    if name.startswith("actor") and name.endswith(".csv"):
+      log = runs.read_log(directory, name[:-4])
+      if log and "time" in log:
+        rows.append(np.stack([log["time"], log["env_steps"]], 1))
+  if not rows:
+    return None
+  data = np.concatenate(rows)
+  data = data[np.argsort(data[:, 0])]
+  gaps = np.diff(data[:, 0])
+  steps = np.diff(data[:, 1])
+  keep = (gaps > 0) & (gaps < 600)  # a gap of over 10 min between episodes is a stop
+  seconds = float(gaps[keep].sum())
+  return float(steps[keep].sum()) / seconds if seconds > 0 else None
+
+
+def status(options: Options, specs_and_budgets) -> str:
+  """One line per run (done / partial with its env steps / missing) and an estimate of the
+  time left, from each task's own measured env steps per second."""
+  rates, lines, left = {}, [], {}
+  for spec, budget in specs_and_budgets:
+    directory = run_dir(options, spec)
+    rate = env_steps_per_second(directory)
+    if rate:
+      rates.setdefault(spec.task, []).append(rate)
+  done = 0
+  for spec, budget in specs_and_budgets:
+    directory = run_dir(options, spec)
+    steps = env_steps_done(directory, latest_checkpoint(directory))
+    if runs.is_complete(directory, budget):
+      state, done = "done", done + 1
+    elif os.path.exists(os.path.join(directory, "config.json")):
+      state = f"partial {steps:,}/{budget:,} env steps"
+    else:
+      state = "missing"
+    if state != "done":
+      left[spec.task] = left.get(spec.task, 0) + budget - steps
+    lines.append(f"  {spec.key:<52} {state}")
+  total, unknown, probed = 0.0, [], probed_rates()
+  for task, steps in left.items():
+    if task in rates:
+      total += steps / float(np.median(rates[task]))
+    elif any(t == task for t, _ in probed):
+      total += steps / float(np.median([r for (t, _), r in probed.items() if t == task]))
+    else:
+      unknown.append(task)
+  summary = (f"{done}/{len(specs_and_budgets)} runs done; about {total / 3600:.1f} h left at "
+             "the rates its runs measured (else bench/task_cost.py's, idle)")
+  if unknown:
+    summary += f" (plus {', '.join(unknown)}: no rate measured yet)"
+  rate_line = "; ".join(f"{t} {np.median(r):.0f} env steps/s" for t, r in rates.items())
+  return "\n".join(lines + [summary] + ([f"measured: {rate_line}"] if rate_line else []))
