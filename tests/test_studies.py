@@ -122,6 +122,16 @@ def test_report_errors_say_what_to_do(tmp_path):
   assert result.returncode == 2 and "holds no manifest.json" in result.stderr
   result = study("penalties", "--report", "--out", str(tmp_path), check=False)
   assert result.returncode == 2 and "cannot redraw" in result.stderr
+  # A pointmass folder from before the study kept its grids: says how to remake it.
+  import json
+  folder = tmp_path / "pointmass"
+  folder.mkdir()
+  run = {"task": "pointmass:circles", "head": "bang_bang", "seed": 0, "variant": "base",
+         "overrides": [], "budget": 250}
+  (folder / "manifest.json").write_text(json.dumps({"smoke": True, "runs": [run]}))
+  result = study("pointmass", "--report", "--out", str(tmp_path), check=False)
+  assert result.returncode == 2 and "visits.json is missing" in result.stderr
+  assert "without --report" in result.stderr
 
 
 def test_histograms_smoke(out):
