@@ -149,7 +149,9 @@ class _CurveStudy:
     for ax, (label, groups) in zip(axes.flat, panels):
       directories = {h: [base.data_dir(out_dir, s) for s in group] for h, group in groups.items()}
       plot_curves(ax, directories, label)
-      ax.legend(fontsize=7, loc="best")
+      # Below the panel, never over a curve (each panel counts its own seeds).
+      ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3,
+                frameon=False)
       for head, dirs in directories.items():
         entry = summary(dirs)
         final, best, steps = entry["final"], entry["best"], entry["env_steps"]
