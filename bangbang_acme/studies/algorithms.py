@@ -22,7 +22,7 @@ class Algorithms(learning_curves._CurveStudy):
   AGENT_LINES = {"ppo": ":", "sac": "--", "mpo": "-"}
   PPO_BUDGET_FACTOR = 5
   # Each agent's settings besides its name: PPO's are the paper's PPO library's
-  # (configs/ppo.toml, which tests/test_studies.py keeps equal to these).
+  # (configs/ppo.toml, which tests/test_study_mechanics.py keeps equal to these).
   AGENT_OVERRIDES = {
       "ppo": ("agent=ppo", "network.policy_layer_sizes=[64,64]",
               "network.critic_layer_sizes=[64,64]", "ppo.batch_size=64",

@@ -1,0 +1,170 @@
+"""The studies' machinery without the shared smoke runs: --report from committed folders and its
+errors, run selection and configs, curves of runs evaluated on different steps, the cluster-scale
+tasks, and how the study command stops."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bangbang_acme import runs
+from bangbang_acme.studies import STUDIES, base, learning_curves
+from study_commands import assert_png, outputs, study
+
+
+def test_report_of_the_committed_fixture(tmp_path):
+  """tests/fixtures/results: a small committed heads + histograms folder (two smoke seeds)."""
+  import shutil
+  fixture = os.path.join(os.path.dirname(__file__), "fixtures", "results")
+  shutil.copytree(fixture, tmp_path / "results")
+  for name in ("heads", "histograms"):
+    study(name, "--report", "--out", str(tmp_path / "results"))
+    directory, results, table = outputs(str(tmp_path / "results"), name)
+    assert_png(os.path.join(directory, f"{name}.png"))
+  _, heads, table = outputs(str(tmp_path / "results"), "heads")
+  logs = [runs.read_log(str(tmp_path / "results" / "heads" / "runs" / base.RunSpec(
+      "cartpole:swingup", "gaussian", seed).key)) for seed in (0, 1)]
+  assert heads["cartpole:swingup/gaussian"]["final"] == [log["return_mean"][-1] for log in logs]
+  assert "| cartpole:swingup | Gaussian | 2 |" in table
+  _, histograms, table = outputs(str(tmp_path / "results"), "histograms")
+  assert "at the bounds?" in table
+
+
+def test_report_errors_say_what_to_do(tmp_path):
+  result = study("heads", "--report", "--out", str(tmp_path), check=False)
+  assert result.returncode == 2 and "holds no manifest.json" in result.stderr
+  result = study("penalties", "--report", "--out", str(tmp_path), check=False)
+  assert result.returncode == 2 and "cannot redraw" in result.stderr
+  # A pointmass folder from before the study kept its grids: says how to remake it.
+  import json
+  folder = tmp_path / "pointmass"
+  folder.mkdir()
+  run = {"task": "pointmass:circles", "head": "bang_bang", "seed": 0, "variant": "base",
+         "overrides": [], "budget": 250}
+  (folder / "manifest.json").write_text(json.dumps({"smoke": True, "runs": [run]}))
+  result = study("pointmass", "--report", "--out", str(tmp_path), check=False)
+  assert result.returncode == 2 and "visits.json is missing" in result.stderr
+  assert "without --report" in result.stderr
+
+
+def test_algorithms_agents_selects_the_runs_and_other_studies_refuse_it(capsys):
+  """--agents ppo sac: only their runs (so a study can share a runs folder with a sweep that
+  trains MPO's); any other study refuses the flag before anything trains."""
+  from bangbang_acme import studies
+  specs = STUDIES["algorithms"].runs(base.Options(tasks=["cartpole:swingup"],
+                                                  agents=["ppo", "sac"]))
+  assert {spec.variant for spec, _ in specs} == {"ppo", "sac"} and len(specs) == 2 * 2 * 3
+  everything = STUDIES["algorithms"].runs(base.Options(tasks=["cartpole:swingup"]))
+  assert {spec.variant for spec, _ in everything} == {"ppo", "sac", "base"}
+  assert studies.main(["heads", "--agents", "ppo", "--status"]) == 2
+  assert "--agents selects the algorithms study's agents" in capsys.readouterr().err
+
+
+def test_the_algorithms_studys_ppo_runs_are_configs_ppo_toml():
+  from bangbang_acme.experiment import load_config
+  study_ppo, = [spec for spec, _ in STUDIES["algorithms"].runs(base.Options(
+      tasks=["cartpole:swingup"], agents=["ppo"], heads=["bang_bang"], seeds=[0]))]
+  from_study = base.run_config(study_ppo, base.Options(), 1000)
+  from_file = load_config(["configs/cartpole_swingup.toml", "configs/ppo.toml"], [],
+                          policy="bang_bang", seed=0, num_env_steps=1000,
+                          eval_every=from_study.eval_every)
+  assert from_study.agent == "ppo" and tuple(from_study.network.policy_layer_sizes) == (64, 64)
+  assert from_study.to_dict() == from_file.to_dict()
+
+
+def test_penalty_bookkeeping_matches_the_wrappers():
+  from bangbang_acme.environments import EnvironmentOptions, make_environment
+  options = EnvironmentOptions(action_penalty=0.5, action_difference_penalty=0.3)
+  penalised = make_environment("cartpole:swingup", seed=3, options=options)
+  nominal = make_environment("cartpole:swingup", seed=3)
+  penalised.reset(), nominal.reset()
+  actions = np.random.default_rng(0).uniform(-1.5, 1.5, (40, 1))
+  loss = sum(nominal.step(a).reward - penalised.step(a).reward for a in actions)
+  assert loss == pytest.approx(learning_curves.penalty(options, actions))
+
+
+def test_cloning_labels_are_the_nearest_atoms():
+  from bangbang_acme import cloning, networks as networks_lib
+  from bangbang_acme.heads import PolicyHead
+  teacher = np.asarray([[0.4, -0.2], [0.6, 0.9], [-2.0, 0.05]])
+  for head, expected in (("bang_off_bang", [[0, 0], [1, 1], [-1, 0]]),
+                         ("bang_bang", [[1, -1], [1, 1], [-1, 1]]),
+                         ("gaussian", [[0.4, -0.2], [0.6, 0.9], [-1.0, 0.05]])):
+    networks = networks_lib.make_networks(-np.ones(2), np.ones(2), 3, PolicyHead.parse(head),
+                                          policy_layer_sizes=(4,), critic_layer_sizes=(4,))
+    np.testing.assert_allclose(cloning.labels(teacher, networks), expected, rtol=1e-6)
+
+
+def test_curves_of_runs_evaluated_on_different_steps(tmp_path):
+  """A run continued to a larger budget evaluates on another grid; seeds are then compared at
+  the same env steps (interpolated), never index by index."""
+  def run(name, steps, returns):
+    os.makedirs(tmp_path / name / "logs")
+    rows = "".join(f"{s},{r}\n" for s, r in zip(steps, returns))
+    (tmp_path / name / "logs" / "evaluator.csv").write_text("env_steps,return_mean\n" + rows)
+    return str(tmp_path / name)
+
+  same = [run("a", [10, 20], [1.0, 2.0]), run("b", [10, 20], [3.0, 4.0])]
+  steps, returns = base.curves(same)
+  np.testing.assert_array_equal(steps, [10, 20])
+  np.testing.assert_array_equal(returns, [[1, 2], [3, 4]])
+  other = run("c", [5, 15, 25], [0.0, 10.0, 20.0])
+  steps, returns = base.curves([same[0], other])
+  np.testing.assert_array_equal(steps, [10, 15, 20])
+  np.testing.assert_allclose(returns, [[1.0, 1.5, 2.0], [5.0, 10.0, 15.0]])
+
+
+@pytest.mark.slow  # ~1-2 min; CI runs it (make test-all)
+def test_cluster_scale_tasks_smoke(tmp_path):
+  """humanoid:walk and dog:walk are one flag away: the protocol's cluster-scale budgets, here in
+  smoke mode (tiny networks, 250 steps), through the study command with real MuJoCo."""
+  out = str(tmp_path)
+  study("heads", "--smoke", "--tasks", "humanoid:walk", "dog:walk", "--heads", "bang_bang",
+        "--out", out, timeout=600)
+  directory, results, table = outputs(out, "heads")
+  assert sorted(results) == ["dog:walk/bang_bang", "humanoid:walk/bang_bang"]
+  for task, dims in (("humanoid:walk", 21), ("dog:walk", 38)):
+    run = os.path.join(out, "runs", base.RunSpec(task, "bang_bang", 0).key)
+    assert runs.is_complete(run)
+    config = runs.read_config(run)
+    assert config.task == task
+    trajectory, = runs.rollout(runs.load_run(run).make_environment(),
+                               runs.policy(runs.load_run(run)), 1)
+    assert trajectory.actions.shape[1] == dims
+    assert set(np.unique(trajectory.actions)) <= {-1.0, 1.0}
+
+
+def test_a_run_that_ends_before_its_budget_stops_the_study(tmp_path, monkeypatch):
+  """A launcher stopped from outside exits 0 with its run incomplete: the study stops too (and
+  says how to continue) instead of counting it finished and starting the next run."""
+  started = []
+
+  def command(options, config, directory, resume):
+    started.append(directory)
+    return [sys.executable, "-c", "pass"]  # exits 0, trains nothing
+  monkeypatch.setattr(base, "run_command", command)
+  options = base.Options(out=str(tmp_path), runner="distributed", parallel=1)
+  specs = [base.RunSpec("cartpole:swingup", "bang_bang", seed) for seed in (0, 1)]
+  todo = [(s, base.run_config(s, options, 1000), base.run_dir(options, s)) for s in specs]
+  lines = []
+  with pytest.raises(base.StudyInterrupted, match="ended before its budget"):
+    base._train_in_processes(todo, options, lines.append)
+  assert len(started) == 1 and not any(line.startswith("finished") for line in lines)
+
+
+def test_the_study_command_takes_sigint_back_when_started_with_it_ignored(tmp_path):
+  """bash starts background jobs with SIGINT ignored; the study must still stop on SIGINT."""
+  import signal
+  import time
+  code = ("import signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+          "from bangbang_acme import studies; "
+          f"sys.exit(studies.main(['pendulum', '--smoke', '--out', {str(tmp_path)!r}]))")
+  process = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+  time.sleep(8)
+  process.send_signal(signal.SIGINT)
+  _, stderr = process.communicate(timeout=120)
+  assert process.returncode == 130, stderr[-2000:]
+  assert "run the same command again" in stderr
