@@ -35,8 +35,11 @@ class _Stop:
     if self.requested:  # a second Ctrl-C: stop now
       raise KeyboardInterrupt
     self.requested = True
-    print(f"\n{signal.Signals(signum).name}: stopping after this step "
-          "(checkpoint and logs are being written)", file=sys.stderr, flush=True)
+    try:  # a handler that lands inside a write to stderr cannot write to it (RuntimeError)
+      print(f"\n{signal.Signals(signum).name}: stopping after this step "
+            "(checkpoint and logs are being written)", file=sys.stderr, flush=True)
+    except (RuntimeError, OSError, ValueError):
+      pass
 
 
 class _Schedule:

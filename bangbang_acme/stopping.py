@@ -1,9 +1,10 @@
 """Stop requests that are never lost, for the launcher and for node processes.
 
-Launcher: `StopRequest.install()` replaces SIGINT/SIGTERM with a handler that only records the
-signal. It raises nothing, so a Ctrl-C that lands inside a callback (JAX's garbage-collection
-hook prints and swallows exceptions) is never lost, and it prints nothing, so a closed stdout
-cannot break it. The launcher's main loop reads the request and stops the program itself.
+Launcher: `StopRequest.install()` turns SIGINT/SIGTERM into a request that a thread of its
+own records (never the handler: it could wait forever for a lock the main thread holds).
+It raises nothing, so a Ctrl-C that lands inside a callback (JAX's garbage-collection hook prints
+and swallows exceptions) is never lost, and it prints nothing, so a closed stdout cannot break
+it. The launcher's main loop reads the request and stops the program itself.
 `safe_stdio()` makes a closed stdout or stderr (a dead `tee`, a log collector that exited)
 harmless: the first failed write points that descriptor at /dev/null.
 
@@ -32,26 +33,46 @@ _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class StopRequest:
-  """SIGINT/SIGTERM as a flag: `requested`, `signal_name`, `count`, `event`."""
+  """SIGINT/SIGTERM as a flag: `requested`, `signal_name`, `count`, `event`.
+
+  The Python-level handler does nothing. Python runs it in the main thread between two
+  bytecodes, which may be inside `event.wait()` while that thread holds the event's lock: a
+  handler that set the event there would wait for the lock forever (a Ctrl-C lost that way
+  once, with the nodes training on). Instead the C-level handler writes the signal's number to
+  a pipe (`signal.set_wakeup_fd`), and a thread of this object reads it and records the request
+  (and calls `on_second` for a second signal) outside any handler."""
 
   def __init__(self):
     self.event = threading.Event()
     self.count = 0
     self.signal_name = None
     self.time = None
-    self.on_second = None  # called (in the handler) for a second signal, e.g. to kill nodes
+    self.on_second = None  # called (by the relay thread) for a second signal, e.g. to kill nodes
     self._previous = {}
+    self._previous_wakeup_fd = -1
+    self._wakeup = None  # (read end, write end) of the pipe the signals are written to
 
   @classmethod
   def install(cls) -> "StopRequest":
+    """From the main thread (Python's rule for signal handlers)."""
     request = cls()
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)  # set_wakeup_fd's requirement: a signal never blocks
+    request._wakeup = (read_end, write_end)
+    request._previous_wakeup_fd = signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
     for sig in _SIGNALS:
-      request._previous[sig] = signal.signal(sig, request._handle)
+      request._previous[sig] = signal.signal(sig, _record_nothing)
+    threading.Thread(target=request._relay, args=(read_end,), name="stop-request",
+                     daemon=True).start()
     return request
 
   def restore(self):
     for sig, handler in self._previous.items():
       signal.signal(sig, handler)
+    if self._wakeup is not None:
+      signal.set_wakeup_fd(self._previous_wakeup_fd)
+      os.close(self._wakeup[1])  # the relay thread reads the end of the pipe and returns
+      self._wakeup = None
 
   @property
   def requested(self) -> bool:
@@ -63,13 +84,28 @@ class StopRequest:
       self.signal_name, self.time = reason, time.time()
       self.event.set()
 
-  def _handle(self, signum, frame):
-    del frame
+  def _relay(self, read_end: int):
+    with contextlib.suppress(OSError):
+      while True:
+        data = os.read(read_end, 64)
+        if not data:
+          break
+        for signum in data:  # one byte per signal delivered: its number
+          if signum in _SIGNALS:
+            self._signalled(signum)
+    os.close(read_end)
+
+  def _signalled(self, signum: int):
     self.count += 1
     if self.count == 1:
       self.request(signal.Signals(signum).name)
     elif self.on_second is not None:
       self.on_second()
+
+
+def _record_nothing(signum, frame):
+  """The Python-level handler of `StopRequest`: the wakeup pipe carries the signal."""
+  del signum, frame
 
 
 def _silence_on_error(stream):

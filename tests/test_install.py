@@ -23,6 +23,13 @@ DISTRIBUTED_MODULES = {"replay", "nodes", "launcher", "distributed", "local", "b
 STUDY_MODULES = {"video", "studies"}
 
 
+# The project's own modules: the package, and the helpers that tests/ and bench/ import
+# from beside them (tests/study_commands.py, bench/learning.py, ...).
+LOCAL = {"bangbang_acme", "tomllib"} | {
+    name.removesuffix(".py") for folder in ("tests", "bench")
+    for name in os.listdir(os.path.join(ROOT, folder)) if name.endswith(".py")}
+
+
 def declared():
   tree = ast.parse(open(os.path.join(ROOT, "setup.py")).read())
   lists = {}
@@ -40,8 +47,7 @@ def imports(path):
       found |= {a.name.split(".")[0] for a in node.names}
     elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
       found.add(node.module.split(".")[0])
-  return {m for m in found if m not in sys.stdlib_module_names and m not in (
-      "bangbang_acme", "tomllib", "learning", "ablations", "learner", "throughput")}
+  return {m for m in found if m not in sys.stdlib_module_names and m not in LOCAL}
 
 
 def python_files(folder):
