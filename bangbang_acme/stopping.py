@@ -251,6 +251,17 @@ def watch_parent(label: str, stop: threading.Event, interval: float = 1.0):
   threading.Thread(target=poll, name=f"{label}-parent-watch", daemon=True).start()
 
 
+def _is_set_within(event: threading.Event, seconds: float, tick: float = 0.05) -> bool:
+  """`event.wait(seconds)` without taking the event's lock: `is_set` polled every `tick` s."""
+  deadline = time.monotonic() + seconds
+  while not event.is_set():
+    left = deadline - time.monotonic()
+    if left <= 0:
+      return False
+    time.sleep(min(tick, left))
+  return True
+
+
 def run_until_stopped(label: str, work, stop: threading.Event, final=None, watchdog=None,
                       when_done=None, exit_process: bool = False):
   """Runs `work()` in a thread until it returns or `stop` is set, calling `watchdog()` every
@@ -259,26 +270,31 @@ def run_until_stopped(label: str, work, stop: threading.Event, final=None, watch
   needs, lives there). A failure in `work` (before the stop) or in `final` is printed and
   re-raised here, so Launchpad sees it. With `exit_process` (node processes) the process ends
   right here instead, with exit code 0 or 1 (`stopping.end_process`)."""
-  failure = []
+  failure, finished = [], []
 
   def target():
     try:
       work()
+      if not stop.is_set():
+        finished.append(True)
     except BaseException as e:  # reported by the main thread
       if stop.is_set():  # a peer that stopped first, say: not this node's failure
         log(label, f"after the stop: {type(e).__name__}: {e}")
         return
       failure.append(e)
       log(label, f"failed: {type(e).__name__}: {e}\n" + traceback.format_exc())
+    finally:
+      stop.set()  # a work loop that ended on its own ends the node's other threads too
 
   thread = threading.Thread(target=target, name=f"{label}-work", daemon=True)
   thread.start()
   try:
-    while thread.is_alive() and not stop.wait(1.0):
+    # The calling thread never takes `stop`'s lock (`stop.wait`, `stop.set`): Launchpad's SIGTERM
+    # handler sets `stop` in this thread, and would wait forever for a lock that the code it
+    # interrupted holds (see `StopRequest`).
+    while thread.is_alive() and not _is_set_within(stop, 1.0):
       if watchdog is not None:
         watchdog()
-    finished = not stop.is_set() and not failure
-    stop.set()  # a work loop that ended on its own ends the node's other threads too
     if finished and when_done is not None:
       when_done()
     if final is not None:

@@ -8,6 +8,8 @@ import textwrap
 import threading
 import time
 
+from bangbang_acme import stopping
+
 ROUNDS = 40
 
 # Each round installs a request and spins on `event.wait(0)`, where the main thread holds the
@@ -59,3 +61,38 @@ def test_every_signal_is_recorded_even_inside_event_wait():
   finally:
     if child.poll() is None:
       child.kill()
+
+
+class _NoLockInMainThread(threading.Event):
+  """An event whose lock the main thread must never take (a signal handler there sets it)."""
+
+  def __init__(self):
+    super().__init__()
+    self.taken_in_main = []
+
+  def _check(self, name):
+    if threading.current_thread() is threading.main_thread():
+      self.taken_in_main.append(name)
+
+  def wait(self, timeout=None):
+    self._check("wait")
+    return super().wait(timeout)
+
+  def set(self):
+    self._check("set")
+    super().set()
+
+
+def test_run_until_stopped_never_takes_the_stop_events_lock_in_the_calling_thread():
+  done, finals = [], []
+  stop = _NoLockInMainThread()  # the work returns by itself: when_done, then final
+  stopping.run_until_stopped("t", lambda: time.sleep(0.3), stop, when_done=lambda: done.append(1),
+                             final=lambda: finals.append(1))
+  assert stop.is_set() and done == [1] and finals == [1] and not stop.taken_in_main
+  stop = _NoLockInMainThread()  # stopped from outside while the work blocks: final only
+  threading.Timer(0.3, stop.set).start()
+  started = time.monotonic()
+  stopping.run_until_stopped("t", lambda: time.sleep(30), stop, when_done=lambda: done.append(2),
+                             final=lambda: finals.append(2))
+  assert time.monotonic() - started < 1.0  # polled, not waited on: within a tick of the stop
+  assert done == [1] and finals == [1, 2] and not stop.taken_in_main
