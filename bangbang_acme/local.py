@@ -14,6 +14,7 @@ from bangbang_acme.environments import pointmass
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.progress import Progress
 from bangbang_acme.run_dir import RunLogger
+from bangbang_acme.stopping import StopRequest
 
 STOP_FLUSH_MS = 10_000  # at the stop, the most a writer waits for its last items
 
@@ -23,6 +24,7 @@ class _Stop:
 
   def __init__(self):
     self.requested = False
+    self._first = None  # time.monotonic() of the first signal
     self._previous = {sig: signal.signal(sig, self._handle)
                       for sig in (signal.SIGINT, signal.SIGTERM)}
 
@@ -32,9 +34,12 @@ class _Stop:
 
   def _handle(self, signum, frame):
     del frame
+    now = time.monotonic()
+    if self.requested and now - self._first < StopRequest.REPEAT_SECONDS:
+      return  # the same stop delivered twice (by a terminal and by a study that forwards it)
     if self.requested:  # a second Ctrl-C: stop now
       raise KeyboardInterrupt
-    self.requested = True
+    self.requested, self._first = True, now
     try:  # a handler that lands inside a write to stderr cannot write to it (RuntimeError)
       print(f"\n{signal.Signals(signum).name}: stopping after this step "
             "(checkpoint and logs are being written)", file=sys.stderr, flush=True)

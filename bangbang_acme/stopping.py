@@ -40,11 +40,17 @@ class StopRequest:
   handler that set the event there would wait for the lock forever (a Ctrl-C lost that way
   once, with the nodes training on). Instead the C-level handler writes the signal's number to
   a pipe (`signal.set_wakeup_fd`), and a thread of this object reads it and records the request
-  (and calls `on_second` for a second signal) outside any handler."""
+  (and calls `on_second` for a second signal, one more than `REPEAT_SECONDS` after the first)
+  outside any handler."""
+
+  # A signal this soon after the first is the same stop delivered twice (a terminal's Ctrl-C
+  # reaches a study's runs and the study, which forwards it to them), not a second one.
+  REPEAT_SECONDS = 2.0
 
   def __init__(self):
     self.event = threading.Event()
     self.count = 0
+    self._first_signal = None  # time.monotonic() of the first signal
     self.signal_name = None
     self.time = None
     self.on_second = None  # called (by the relay thread) for a second signal, e.g. to kill nodes
@@ -96,8 +102,12 @@ class StopRequest:
     os.close(read_end)
 
   def _signalled(self, signum: int):
+    now = time.monotonic()
+    if self._first_signal is not None and now - self._first_signal < self.REPEAT_SECONDS:
+      return
     self.count += 1
     if self.count == 1:
+      self._first_signal = now
       self.request(signal.Signals(signum).name)
     elif self.on_second is not None:
       self.on_second()

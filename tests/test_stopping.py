@@ -18,6 +18,7 @@ ROUNDS = 40
 CHILD = textwrap.dedent(f"""
     import signal, sys, time
     from bangbang_acme import stopping
+    stopping.StopRequest.REPEAT_SECONDS = 0.5
     for round in range({ROUNDS}):
       stop = stopping.StopRequest.install()
       stop.on_second = lambda: print("second", flush=True)
@@ -25,11 +26,12 @@ CHILD = textwrap.dedent(f"""
       while not stop.event.wait(0):
         pass
       print(stop.signal_name, stop.count, flush=True)
-      if round == {ROUNDS} - 1:  # the last round: a second signal calls on_second
+      if round == {ROUNDS} - 1:  # the last round: a repeat is the same stop, a second is not
         print("again", flush=True)
         deadline = time.time() + 10
         while stop.count < 2 and time.time() < deadline:
           time.sleep(0.01)
+        print("count", stop.count, flush=True)
       stop.restore()
     print("restored", signal.getsignal(signal.SIGINT) is signal.default_int_handler, flush=True)
 """)
@@ -55,8 +57,10 @@ def test_every_signal_is_recorded_even_inside_event_wait():
       child.send_signal(sig)
       assert line() == f"{sig.name} 1", f"round {round}"
     assert line() == "again"
-    child.send_signal(signal.SIGINT)
-    assert [line(), line()] == ["second", "restored True"]
+    child.send_signal(signal.SIGINT)  # within REPEAT_SECONDS of the first: the same stop
+    time.sleep(0.7)
+    child.send_signal(signal.SIGINT)  # after it: a second signal
+    assert [line(), line(), line()] == ["second", "count 2", "restored True"]
     assert child.wait(10) == 0
   finally:
     if child.poll() is None:

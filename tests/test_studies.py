@@ -338,6 +338,26 @@ def test_interrupted_study_continues(out, interrupted):
   assert runs.is_complete(directory)
 
 
+@pytest.mark.slow  # ~1 min; CI runs it (make test-all)
+def test_a_sigint_to_a_parallel_study_alone_stops_its_runs(tmp_path, interrupted):
+  """`kill -INT` of a study with --parallel 2 (its runs are processes of their own, and only the
+  study gets the signal): the study forwards it, both runs stop with a checkpoint, exit 130;
+  the same command again finishes both."""
+  args = ["heads", "--smoke", "--tasks", "cartpole:swingup", "--heads", "gaussian", "bang_bang",
+          "--seeds", "7", "--num_env_steps", "4000", "--parallel", "2", "--out", str(tmp_path)]
+  directories = [os.path.join(tmp_path, "runs", base.RunSpec("cartpole:swingup", head, 7).key)
+                 for head in ("gaussian", "bang_bang")]
+  code, _, stderr = interrupted(STUDY + args, os.path.join(directories[0], "logs", "actor.csv"),
+                                rows=2)
+  assert code == 130, stderr[-3000:]
+  assert "run the same command again" in stderr and "Traceback" not in stderr
+  for directory in directories:
+    assert not runs.is_complete(directory), directory
+    assert checkpoint.latest(os.path.join(directory, "checkpoints")).meta["counts"]["env_steps"] > 0
+  study(*args)
+  assert all(runs.is_complete(directory) for directory in directories)
+
+
 def test_bad_input_is_a_clear_error(out):
   for args, message in ((["nope"], "unknown study 'nope'"),
                         (["heads", "--tasks", "cartpole:flip"], "unknown task"),
