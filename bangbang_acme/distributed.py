@@ -40,7 +40,7 @@ class ReplayNode(lp.ReverbNode):
 
   def run(self):
     from launchpad import address as lp_address
-    stopping.starting()
+    stopping.starting(lp.stop_event())
     nodes.serve_replay(self._config, self._run_dir, lp_address.get_port_from_address(
         self._address.resolve()), lp.stop_event(), self._minutes,
         exit_process=stopping.in_node_process())
@@ -61,13 +61,13 @@ def _tables(config: ExperimentConfig):
 
 
 def _counter(run_dir, resume):
-  stopping.starting()
+  stopping.starting(lp.stop_event())
   return nodes.CounterNode(run_dir, lp.stop_event(), resume=resume,
                            exit_process=stopping.in_node_process())
 
 
 def _learner(config, run_dir, replay_client, counter, resume, checkpoint_minutes):
-  stopping.starting()
+  stopping.starting(lp.stop_event())
   return nodes.LearnerNode(config, run_dir, replay_client.server_address, counter,
                            lp.stop_event(), resume=resume,
                            checkpoint_minutes=checkpoint_minutes,
@@ -75,14 +75,14 @@ def _learner(config, run_dir, replay_client, counter, resume, checkpoint_minutes
 
 
 def _actor(config, run_dir, actor_id, replay_client, learner, counter):
-  stopping.starting()
+  stopping.starting(lp.stop_event())
   _lower_priority(config)
   return nodes.ActorNode(config, run_dir, actor_id, replay_client.server_address, learner,
                          counter, lp.stop_event(), exit_process=stopping.in_node_process())
 
 
 def _evaluator(config, run_dir, learner, counter):
-  stopping.starting()
+  stopping.starting(lp.stop_event())
   _lower_priority(config)
   return nodes.EvaluatorNode(config, run_dir, learner, counter, lp.stop_event(),
                              stop_program=lp.stop,

@@ -178,12 +178,16 @@ def in_node_process() -> bool:
   return bool(os.environ.get(NODE_ENV))
 
 
-def starting():
+def starting(stop: threading.Event = None):
   """Called as a node's objects are built (after Launchpad's handler is installed): until
-  `mark_running`, SIGTERM ends the process at once: it has done nothing to save yet."""
+  `mark_running`, SIGTERM ends the process at once: it has done nothing to save yet. `stop`
+  (`lp.stop_event()`) already set means a SIGTERM came earlier, while Launchpad set the node up
+  (its handler only sets that event): the node ends now, as the default action would have."""
   global _launchpad_handler
   if in_node_process() and threading.current_thread() is threading.main_thread():
     _launchpad_handler = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if stop is not None and stop.is_set():
+      os.kill(os.getpid(), signal.SIGTERM)
 
 
 def mark_running():

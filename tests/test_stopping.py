@@ -1,4 +1,5 @@
 """`stopping.StopRequest`: a SIGINT or SIGTERM is recorded whatever the main thread is doing."""
+import os
 import queue
 import random
 import signal
@@ -100,3 +101,14 @@ def test_run_until_stopped_never_takes_the_stop_events_lock_in_the_calling_threa
                              final=lambda: finals.append(2))
   assert time.monotonic() - started < 1.0  # polled, not waited on: within a tick of the stop
   assert done == [1] and finals == [1, 2] and not stop.taken_in_main
+
+
+def test_a_node_stopped_while_launchpad_set_it_up_ends_at_starting():
+  """A SIGTERM before `starting` reaches Launchpad's handler, which only sets the stop event: the
+  node ends at `starting` (exit -15, as one stopped after it), never building on until killed."""
+  code = ("import threading; from bangbang_acme import stopping; stop = threading.Event(); "
+          "stopping.starting(stop); print('built', flush=True); stop.set(); "
+          "stopping.starting(stop); print('not reached', flush=True)")
+  result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                          env=dict(os.environ, **{stopping.NODE_ENV: "1"}))
+  assert result.returncode == -signal.SIGTERM and result.stdout == "built\n", result
