@@ -325,3 +325,27 @@ def run_until_stopped(label: str, work, stop: threading.Event, final=None, watch
   log(label, "stopped")
   if exit_process:
     end_process(0)
+
+
+def raise_keyboard_interrupt(signum, frame):
+  """A handler that makes a signal (SIGTERM) act as Ctrl-C."""
+  del signum, frame
+  raise KeyboardInterrupt
+
+
+def stop_child_processes(processes):
+  """Sends each run's process a SIGINT and waits for their final checkpoints. A Ctrl-C at a
+  terminal reached them already (and they take this repeat as the same stop:
+  `StopRequest.REPEAT_SECONDS`); a `kill -INT` or SIGTERM of the study alone reached none. A
+  further Ctrl-C here is forwarded as well: a run takes one that comes later as "stop now"."""
+  while True:
+    alive = [process for process in processes if process.poll() is None]
+    for process in alive:
+      with contextlib.suppress(ProcessLookupError):
+        process.send_signal(signal.SIGINT)
+    try:
+      for process in alive:
+        process.wait()
+      return
+    except KeyboardInterrupt:
+      continue

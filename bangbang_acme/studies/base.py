@@ -8,7 +8,6 @@ resumed; one with a shorter budget is continued to the new one.
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import os
@@ -21,7 +20,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from bangbang_acme import agents, runs
+from bangbang_acme import agents, runs, stopping
 from bangbang_acme.experiment import CONFIGS, ExperimentConfig, load_config
 from bangbang_acme.run_dir import atomic_write
 
@@ -167,36 +166,13 @@ def train(specs_and_budgets, options: Options, log=print):
   _train_in_processes(todo, options, log)
 
 
-def _interrupt(signum, frame):
-  del signum, frame
-  raise KeyboardInterrupt
-
-
-def _stop_runs(processes):
-  """Sends each run's process a SIGINT and waits for their final checkpoints. A Ctrl-C at a
-  terminal reached them already (and they take this repeat as the same stop:
-  `StopRequest.REPEAT_SECONDS`); a `kill -INT` or SIGTERM of the study alone reached none. A
-  further Ctrl-C here is forwarded as well: a run takes one that comes later as "stop now"."""
-  while True:
-    alive = [process for process in processes if process.poll() is None]
-    for process in alive:
-      with contextlib.suppress(ProcessLookupError):
-        process.send_signal(signal.SIGINT)
-    try:
-      for process in alive:
-        process.wait()
-      return
-    except KeyboardInterrupt:
-      continue
-
-
 def _train_in_processes(todo, options: Options, log):
   running, failed, stopped = [], [], []
   budgets = {spec.key: config.num_env_steps for spec, config, _ in todo}
   pending = list(todo)
   previous_sigterm = None
   if threading.current_thread() is threading.main_thread():  # a SIGTERM stops the runs too
-    previous_sigterm = signal.signal(signal.SIGTERM, _interrupt)
+    previous_sigterm = signal.signal(signal.SIGTERM, stopping.raise_keyboard_interrupt)
   try:
     while pending or running:
       if stopped:  # a run was stopped from outside: start nothing more, let the others stop
@@ -228,7 +204,7 @@ def _train_in_processes(todo, options: Options, log):
         else:
           failed.append(f"{spec.key} exited with code {process.returncode}; see {log_path}")
   except KeyboardInterrupt:
-    _stop_runs([process for _, process, _, _, _ in running])
+    stopping.stop_child_processes([process for _, process, _, _, _ in running])
     raise StudyInterrupted("stopped; run the same command again to continue where it stopped")
   finally:
     if previous_sigterm is not None:
