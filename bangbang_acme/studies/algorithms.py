@@ -6,8 +6,8 @@ from bangbang_acme.studies import base, learning_curves, protocol
 
 class Algorithms(learning_curves._CurveStudy):
   """The paper's first claim across algorithms: PPO, SAC and MPO, each with a Gaussian and a
-  bang-bang head, one panel per task, one line per algorithm and head (colour and marker per
-  head, line style per algorithm). MPO's runs are the `heads` study's (the same run
+  bang-bang head, a panel per algorithm and task, one line per head (colour and marker per
+  head). MPO's runs are the `heads` study's (the same run
   directories). Budgets per algorithm: SAC and MPO the protocol's per task; PPO, on-policy,
   `PPO_BUDGET_FACTOR` times it (each env step is used for one batch of epochs only, where the
   off-policy learners replay it: PPO's usual dm_control budgets are several times theirs).
@@ -19,7 +19,6 @@ class Algorithms(learning_curves._CurveStudy):
   head_defaults = ("gaussian", "bang_bang")
   AGENTS = ("ppo", "sac", "mpo")
   AGENT_LABELS = {"ppo": "PPO", "sac": "SAC", "mpo": "MPO"}
-  AGENT_LINES = {"ppo": ":", "sac": "--", "mpo": "-"}
   PPO_BUDGET_FACTOR = 5
   # Each agent's settings besides its name: PPO's are the paper's PPO library's
   # (configs/ppo.toml, which tests/test_study_mechanics.py keeps equal to these).
@@ -58,48 +57,62 @@ class Algorithms(learning_curves._CurveStudy):
     return specs
 
   def panels(self, specs) -> list:
-    """One panel per task: {(agent, head): [specs]}."""
-    panels = {}
+    """[(agent, task, {head: [specs]})]: one panel per algorithm (row) and task (column), in
+    the order of AGENTS and of the tasks' first runs."""
+    tasks = list(dict.fromkeys(spec.task for spec, _ in specs))
+    groups = {}
     for spec, _ in specs:
-      panels.setdefault(spec.task, {}).setdefault(
-          (self.agent_of(spec.variant), spec.head), []).append(spec)
-    return list(panels.items())
+      groups.setdefault((self.agent_of(spec.variant), spec.task), {}).setdefault(
+          spec.head, []).append(spec)
+    return [(agent, task, groups[agent, task]) for agent in self.AGENTS for task in tasks
+            if (agent, task) in groups]
 
   def draw(self, out_dir):
+    """The paper's head-comparison layout: a row per algorithm, a column per task, a line per
+    head, so that each row has its own budget on its x-axis (PPO's is several times the
+    others') and the comparison the claim is about, the heads within one algorithm, shares a
+    panel."""
     specs, manifest = base.read_manifest(out_dir)
     plt = base.pyplot()
     panels = self.panels(specs)
-    figure, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 3.8),
-                                squeeze=False)
-    rows, results = [], {}
-    for ax, (task, groups) in zip(axes.flat, panels):
-      for (agent, head), group in sorted(groups.items(), key=lambda kv: (
-          self.AGENTS.index(kv[0][0]), kv[0][1])):
-        directories = [base.data_dir(out_dir, s) for s in group]
-        style = base.head_style(head)
-        label = f"{self.AGENT_LABELS[agent]} {style['label']}"
-        learning_curves.plot_curve(ax, directories, style, label, self.AGENT_LINES[agent],
-                                   alpha=0.12, marks=8)
-        entry = learning_curves.summary(directories)
-        results[f"{task}/{agent}/{head}"] = {**entry, "seeds": [s.seed for s in group]}
-        rows.append([task, self.AGENT_LABELS[agent], style["label"], len(entry["final"]),
-                     base.mean_std(entry["final"]), base.mean_std(entry["best"]),
-                     f"{min(entry['env_steps'], default=0):,}"])
-      learning_curves.label_axes(ax, task)
-    # The legend below the panels, never over a curve.
-    handles, labels = axes.flat[0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="lower center", ncol=min(6, max(1, len(labels))),
-                  fontsize=7, frameon=False)
-    figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
-    figure.tight_layout(rect=(0, 0.1, 1, 1))
+    agents = list(dict.fromkeys(agent for agent, _, _ in panels))
+    tasks = list(dict.fromkeys(task for _, task, _ in panels))
+    figure, axes = plt.subplots(len(agents), len(tasks), squeeze=False, sharey=True,
+                                figsize=(4.4 * len(tasks), 3.3 * len(agents)))
+    used, rows, results = set(), [], {}
+    for agent, task, groups in panels:
+      ax = axes[agents.index(agent), tasks.index(task)]
+      used.add(ax)
+      heads = sorted(groups, key=lambda h: (h not in base.HEADS, base.HEADS.index(h)
+                                            if h in base.HEADS else 0, h))
+      directories = {h: [base.data_dir(out_dir, s) for s in groups[h]] for h in heads}
+      learning_curves.plot_curves(ax, directories, f"{self.AGENT_LABELS[agent]}: {task}")
+      # Below the panel, never over a curve (each panel counts its own seeds).
+      ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.24), ncol=2,
+                frameon=False)
+      for head, dirs in directories.items():
+        entry = learning_curves.summary(dirs)
+        results[f"{task}/{agent}/{head}"] = {**entry, "seeds": [s.seed for s in groups[head]]}
+        rows.append([task, self.AGENT_LABELS[agent], base.head_style(head)["label"],
+                     len(entry["final"]), base.mean_std(entry["final"]),
+                     base.mean_std(entry["best"]), f"{min(entry['env_steps'], default=0):,}"])
+    for ax in axes.flat:
+      if ax not in used:
+        ax.axis("off")
+    figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""),
+                    fontsize=10 if len(tasks) == 1 else 12)
+    figure.tight_layout()
     base.stamp_smoke(figure, manifest)
+    rows.sort(key=lambda row: tasks.index(row[0]))
     table = base.markdown_table(
         ["task", "algorithm", "head", "seeds", "final return (last 10 % of evaluations)",
          "best evaluation", "env steps (fewest)"], rows)
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest) + self.preamble(specs))
+                       base.manifest_line(manifest, self.budgets(specs)))
 
-  def preamble(self, specs) -> str:
-    budgets = sorted({(spec.task, self.agent_of(spec.variant), b) for spec, b in specs})
-    return ("\nBudgets (env steps): " + "; ".join(
-        f"{task} {self.AGENT_LABELS[agent]} {b:,}" for task, agent, b in budgets) + "\n")
+  def budgets(self, specs) -> str:
+    """Per task and algorithm (the manifest's per task would list one task twice)."""
+    budgets = sorted({(spec.task, self.AGENTS.index(self.agent_of(spec.variant)), b)
+                      for spec, b in specs})
+    return ", ".join(f"{task} {self.AGENT_LABELS[self.AGENTS[a]]} {b:,}"
+                     for task, a, b in budgets) + " env steps"

@@ -237,9 +237,12 @@ def curves(directories: Sequence[str]):
 
 
 def mean_std(values) -> str:
+  """'mean ± std' over seeds; one seed is its value alone (a std of 0.0 would read as none)."""
   values = np.asarray(values, np.float64)
   if values.size == 0:
     return "–"
+  if values.size == 1:
+    return f"{values[0]:.1f}"
   return f"{np.mean(values):.1f} ± {np.std(values):.1f}"
 
 
@@ -281,12 +284,22 @@ def runners_of(specs_and_budgets, options: Options) -> str:
   return " and ".join(f"{r} runner" for r in sorted(found)) or "no runs yet"
 
 
+def budgets_text(task_budgets) -> str:
+  """'cartpole:swingup 200,000 env steps, ...' from (task, budget) pairs."""
+  return ", ".join(f"{t} {b:,} env steps" for t, b in sorted(set(task_budgets)))
+
+
+def provenance_line(budgets: str, seeds, trained: str, smoke: bool) -> str:
+  """The line above a study's table: its budgets, seeds, and how and where it trained."""
+  return (f"Budgets: {budgets}; seeds {', '.join(map(str, sorted(set(seeds))))}; {trained}"
+          + ("; SMOKE (tiny networks, not results)" if smoke else "") + ".\n")
+
+
 def budget_line(specs_and_budgets, options: Options) -> str:
-  budgets = sorted({(s.task, b) for s, b in specs_and_budgets})
-  seeds = sorted({s.seed for s, _ in specs_and_budgets})
-  return (f"Budgets: {', '.join(f'{t} {b:,} env steps' for t, b in budgets)}; seeds "
-          f"{', '.join(map(str, seeds))}; trained with the {runners_of(specs_and_budgets, options)}"
-          + ("; SMOKE (tiny networks, not results)" if options.smoke else "") + ".\n")
+  return provenance_line(budgets_text((s.task, b) for s, b in specs_and_budgets),
+                         [s.seed for s, _ in specs_and_budgets],
+                         f"trained with the {runners_of(specs_and_budgets, options)}",
+                         options.smoke)
 
 
 # ----------------------------------------------------------------------------- committed data
@@ -368,17 +381,17 @@ def read_manifest(out_dir: str):
   return specs, manifest
 
 
-def manifest_line(manifest: dict) -> str:
-  """The budgets, seeds, runners and commits of a study's runs, for its table."""
+def manifest_line(manifest: dict, budgets: str | None = None) -> str:
+  """The budgets (per task unless given), seeds, runners and commits of a study's runs, for
+  its table."""
   entries = manifest["runs"]
-  budgets = sorted({(e["task"], e["budget"]) for e in entries})
-  seeds = sorted({e["seed"] for e in entries})
   runners = sorted({e["runner"] for e in entries})
   commits = sorted({c[:10] if c != "unknown" else c for e in entries for c in e["commits"]})
-  return (f"Budgets: {', '.join(f'{t} {b:,} env steps' for t, b in budgets)}; seeds "
-          f"{', '.join(map(str, seeds))}; {' and '.join(runners)} runner; trained at commit(s) "
-          f"{', '.join(commits) or 'unknown'}"
-          + ("; SMOKE (tiny networks, not results)" if manifest.get("smoke") else "") + ".\n")
+  return provenance_line(
+      budgets or budgets_text((e["task"], e["budget"]) for e in entries),
+      [e["seed"] for e in entries],
+      f"{' and '.join(runners)} runner; trained at commit(s) {', '.join(commits) or 'unknown'}",
+      bool(manifest.get("smoke")))
 
 
 def stamp_smoke(figure, manifest: dict):
