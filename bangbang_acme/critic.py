@@ -16,12 +16,17 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from bangbang_acme import shapes
+
 
 def off_policy_returns(r_t, discount_t, q_t, v_t, c_t):
   """[T] -> [T-1] targets G_0..G_{T-2} by the recursion in the module docstring.
 
   r_t, discount_t: [T] reward and γ·d after each action; q_t, v_t, c_t: [T] at each observation.
   """
+  shapes.check("critic.off_policy_returns", r_t=(r_t, "T"), discount_t=(discount_t, "T"),
+               q_t=(q_t, "T"), v_t=(v_t, "T"), c_t=(c_t, "T"))
+
   def backward(carry, x):
     r, discount, q, v, c = x
     g = r + discount * carry
@@ -34,6 +39,8 @@ def off_policy_returns(r_t, discount_t, q_t, v_t, c_t):
 
 def retrace_weights(log_pi_t, log_mu_t, mask_t, lambda_: float):
   """[T] truncated importance weights λ·min(1, π/μ), zero where the step is not real."""
+  shapes.check("critic.retrace_weights", log_pi_t=(log_pi_t, "T"), log_mu_t=(log_mu_t, "T"),
+               mask_t=(mask_t, "T"))
   return lambda_ * jnp.minimum(1.0, jnp.exp(log_pi_t - log_mu_t)) * mask_t
 
 

@@ -23,6 +23,7 @@ from typing import NamedTuple, Union
 import jax
 import jax.numpy as jnp
 
+from bangbang_acme import shapes
 from bangbang_acme.distributions import DiagonalGaussian, FactorisedCategorical
 
 Distribution = Union[DiagonalGaussian, FactorisedCategorical]
@@ -64,6 +65,8 @@ def e_step(q_values, temperature, epsilon, mask=None, log_prior=None) -> EStep:
   that the E-step is exact: weights ∝ π_target(a|s) exp(Q/η) and the dual
   η·ε + η·mean_B(log Σ_N π_target exp(Q/η)).
   """
+  shapes.check("mpo.e_step", q_values=(q_values, "N B"), temperature=(temperature, ""),
+               mask=(mask, "B"), log_prior=(log_prior, "N B"))
   mask = jnp.ones(q_values.shape[1:]) if mask is None else mask
   tempered = jax.lax.stop_gradient(q_values) / temperature
   if log_prior is None:
@@ -113,6 +116,8 @@ def m_step(constraints: list[Constraint], target: Distribution, actions, weights
   """actions [N, B, D] sampled from the target; weights [N, B] summing to one over N (or to the
   number of objectives, e.g. with the out-of-bounds penalty); alphas: name -> positive dual;
   mask [B] or None."""
+  shapes.check("mpo.m_step", actions=(actions, "N B D"), weights=(weights, "N B"),
+               mask=(mask, "B"))
   mask = jnp.ones(weights.shape[1:]) if mask is None else mask
   policy_loss = dual_loss = nll = 0.0
   kls = {}

@@ -2,7 +2,7 @@
 
 Shape key: T steps per trajectory as the adder writes them (step t holds o_t, a_t, r_t, d_t,
 log μ(a_t|o_t) and the real-step mask m_t; the adder's dummy step at an episode's final
-observation has m = 0), B trajectories.
+observation has m = 0), B trajectories; M transitions of a flat minibatch (the loss's).
 
 - `gae`: generalised advantage estimation, A_t = Σ_k (γλ)^k δ_{t+k} with
   δ_t = r_t + γ d_t V(o_{t+1}) − V(o_t), cut where the episode ends (d_t = 0) and at steps that
@@ -19,6 +19,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from bangbang_acme import shapes
+
 
 def masked_mean(x, mask):
   return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
@@ -31,6 +33,9 @@ def gae(reward, discount, value, mask, gamma: float, lambda_: float):
   (the last bootstraps); mask: 1 on real steps. A step that is not real has advantage 0 and
   passes nothing back to the steps before it.
   """
+  shapes.check("ppo.gae", reward=(reward, "T"), discount=(discount, "T"), value=(value, "T"),
+               mask=(mask, "T"))
+
   def backward(carry, x):
     r, d, v, v_next, m = x
     delta = r + gamma * d * v_next - v
@@ -43,7 +48,9 @@ def gae(reward, discount, value, mask, gamma: float, lambda_: float):
 
 
 def clipped_surrogate(log_prob, old_log_prob, advantage, mask, epsilon: float):
-  """(loss, clip fraction, approximate KL(μ || π)) over the real steps."""
+  """[M] each -> (loss, clip fraction, approximate KL(μ || π)) over the real steps."""
+  shapes.check("ppo.clipped_surrogate", log_prob=(log_prob, "M"),
+               old_log_prob=(old_log_prob, "M"), advantage=(advantage, "M"), mask=(mask, "M"))
   log_ratio = log_prob - old_log_prob
   ratio = jnp.exp(log_ratio)
   unclipped = ratio * advantage
@@ -57,7 +64,9 @@ def clipped_surrogate(log_prob, old_log_prob, advantage, mask, epsilon: float):
 
 def value_loss(value, target, mask, old_value=None, epsilon=None):
   """0.5·mean (V − target)²; with `old_value` and `epsilon`, the larger of that and the loss of
-  V clipped to old_value ± epsilon."""
+  V clipped to old_value ± epsilon. All [M]."""
+  shapes.check("ppo.value_loss", value=(value, "M"), target=(target, "M"), mask=(mask, "M"),
+               old_value=(old_value, "M"))
   loss = jnp.square(value - target)
   if old_value is not None and epsilon is not None:
     clipped = old_value + jnp.clip(value - old_value, -epsilon, epsilon)
