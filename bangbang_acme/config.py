@@ -1,4 +1,6 @@
-"""Replay's settings, shared by every agent (each agent's own section is in its package).
+"""The settings every agent shares: replay's and the networks' (each agent's own section is in
+its package). `networks.make_networks` takes its defaults from `NetworkConfig`, so a network
+built without a config is the one a config without a [network] section builds.
 
 An item is a sequence of `sequence_length` steps (the agent's) starting every
 `period(sequence_length)` steps; the rate limiter holds samples per inserted item near
@@ -7,6 +9,18 @@ An item is a sequence of `sequence_length` steps (the agent's) starting every
 from __future__ import annotations
 
 import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+  policy_layer_sizes: tuple = (256, 256, 256)
+  critic_layer_sizes: tuple = (256, 256, 256)  # paper: (512, 512, 256)
+  init_scale: float = 0.5     # Gaussian initial stddev
+  min_scale: float = 1e-3     # Gaussian stddev floor
+  # The critic values clip(a) to the bounds, the action the environment executes (a Gaussian
+  # sample is unbounded). Ablation (docs/ablations.md): Gaussian on cartpole at 40k env steps,
+  # 728 vs 350.
+  clip_critic_actions: bool = True
 
 
 @dataclasses.dataclass(frozen=True)

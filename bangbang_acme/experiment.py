@@ -18,20 +18,9 @@ except ImportError:  # Python 3.10
   import tomli as tomllib
 
 from bangbang_acme import agents, heads
-from bangbang_acme.config import ReplayConfig
+from bangbang_acme.config import NetworkConfig, ReplayConfig
 from bangbang_acme.environments.suite import EnvironmentOptions
 from bangbang_acme.run_dir import atomic_write
-
-
-@dataclasses.dataclass(frozen=True)
-class NetworkConfig:
-  policy_layer_sizes: tuple = (256, 256, 256)
-  critic_layer_sizes: tuple = (256, 256, 256)  # paper: (512, 512, 256)
-  init_scale: float = 0.5     # Gaussian initial stddev
-  min_scale: float = 1e-3     # Gaussian stddev floor
-  # The critic values clip(a) to the bounds, the action the environment executes (a Gaussian
-  # sample is unbounded). Ablation (docs/ablations.md): Gaussian on cartpole at 40k env steps, 728 vs 350.
-  clip_critic_actions: bool = True
 
 
 class _Experiment:

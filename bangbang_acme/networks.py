@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bangbang_acme import heads
+from bangbang_acme.config import NetworkConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,12 +85,17 @@ def layer_norm_mlp(sizes: Sequence[int], activate_final: bool = True) -> hk.Modu
   return forward
 
 
+_DEFAULTS = NetworkConfig()  # the one place network defaults live
+
+
 def make_networks(action_minimum, action_maximum, observation_size: int,
                   head: heads.PolicyHead = heads.GaussianHead(),
-                  policy_layer_sizes: Sequence[int] = (256, 256, 256),
-                  critic_layer_sizes: Sequence[int] = (512, 512, 256),
-                  init_scale: float = 0.5, min_scale: float = 1e-3,
-                  clip_critic_actions: bool = False, num_critics: int = 1,
+                  policy_layer_sizes: Sequence[int] = _DEFAULTS.policy_layer_sizes,
+                  critic_layer_sizes: Sequence[int] = _DEFAULTS.critic_layer_sizes,
+                  init_scale: float = _DEFAULTS.init_scale,
+                  min_scale: float = _DEFAULTS.min_scale,
+                  clip_critic_actions: bool = _DEFAULTS.clip_critic_actions,
+                  num_critics: int = 1,
                   squash: bool = False, state_value: bool = False,
                   free_stddev: bool = False) -> Networks:
   """Networks for actions bounded per dimension by [action_minimum, action_maximum].

@@ -321,6 +321,7 @@ def _reference_networks(head):
     return hk.nets.MLP(sizes[1:], activation=jax.nn.elu, activate_final=True, w_init=init)(x)
 
   def critic_fn(obs, action):
+    action = jnp.clip(action, -1.0, 1.0)  # `make`'s networks clip, as NetworkConfig's default
     obs = jnp.broadcast_to(obs, action.shape[:-1] + obs.shape[-1:])
     x = mlp((32, 32), jnp.concatenate([obs, action], axis=-1))
     return hk.Linear(1, name="q")(x)[..., 0]
@@ -364,3 +365,17 @@ def test_elu_is_jax_elu_to_float32_rounding():
   np.testing.assert_allclose(elu(x), jax.nn.elu(x), rtol=0, atol=2e-7)
   np.testing.assert_allclose(jax.vmap(jax.grad(elu))(x), jax.vmap(jax.grad(jax.nn.elu))(x),
                              rtol=1e-6, atol=1e-7)
+
+
+def test_network_and_dual_defaults_live_in_the_configs_alone():
+  """make_networks' defaults are NetworkConfig's (they were a 512-512-256 critic on unclipped
+  actions while the config said 256³, clipped); init_duals has no initial values of its own."""
+  import dataclasses
+  import inspect
+  from bangbang_acme.config import NetworkConfig
+  parameters = inspect.signature(make_networks).parameters
+  for field in dataclasses.fields(NetworkConfig):
+    assert parameters[field.name].default == getattr(NetworkConfig(), field.name), field.name
+  duals = inspect.signature(mpo.init_duals).parameters
+  for name in ("temperature", "alpha_mean", "alpha_stddev", "alpha_categorical"):
+    assert duals[name].default is inspect.Parameter.empty, name

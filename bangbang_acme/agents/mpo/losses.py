@@ -137,13 +137,12 @@ def m_step(constraints: list[Constraint], target: Distribution, actions, weights
   return MStep(policy_loss, dual_loss, kls, nll)
 
 
-def init_duals(head, num_dims: int, *, per_dim: bool,
-               temperature: float = 10.0, alpha_mean: float = 10.0,
-               alpha_stddev: float = 1000.0, alpha_categorical: float = 10.0,
-               action_penalty: bool = False, penalty_temperature: float = 10.0) -> dict:
+def init_duals(head, num_dims: int, *, per_dim: bool, temperature: float, alpha_mean: float,
+               alpha_stddev: float, alpha_categorical: float, action_penalty: bool = False,
+               penalty_temperature: float = 10.0) -> dict:
   """Raw dual parameters: the temperature, one α per part of the head's KL (per dimension if
   `per_dim`), and for a head whose samples leave the bounds, the action penalty's temperature.
-  Large initial α keep the first updates small until the duals adapt."""
+  The initial values are `MPOConfig`'s (`init_*`), given by its caller: no second default."""
   shape = (num_dims,) if per_dim else ()
   full = lambda v: jnp.full(shape, raw_for(v), jnp.float32)
   initial = {"alpha_mean": alpha_mean, "alpha_stddev": alpha_stddev, "alpha": alpha_categorical}
