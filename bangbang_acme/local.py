@@ -10,7 +10,7 @@ import sys
 import time
 
 from bangbang_acme import builder, loops, runs
-from bangbang_acme.environments import pointmass
+from bangbang_acme.environments import episode_observers
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.progress import Progress
 from bangbang_acme.run_dir import RunLogger
@@ -103,12 +103,12 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
   actor = builder.make_actor(config, networks, learner, adder)
   evaluators = builder.make_evaluators(config, networks, learner)
   counts = {"env_steps": 0, "episodes": 0, "learner_steps": 0}
+  observers = episode_observers(environment, run_dir, "actor", resume=saved is not None)
   if saved is not None:
     counts.update({k: v for k, v in runs.checkpoint_counts(saved).items() if k in counts})
     learner.restore(saved.tree("learner", like=learner.state))
     actor.restore(saved.meta.get("actor", {}))  # a distributed run's has none
     actor.update(wait=True)
-    pointmass.restore_visits(environment, run_dir, "actor")
     size = client.server_info()[builder.table_name(config)].current_size
     print(f"resumed from {saved.path} at {counts['env_steps']} env steps, replay table of "
           f"{size} items", file=sys.stderr)
@@ -152,7 +152,7 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
           progress.update(counts["env_steps"], counts["learner_steps"], last_eval[0])
 
       episode = loops.run_episode(environment, actor, learning=True, on_step=on_step,
-                                  should_stop=lambda: stop.requested)
+                                  should_stop=lambda: stop.requested, observers=observers)
       schedule.count_inserted(items_before + adder.items)
       if episode.finished:
         counts["episodes"] += 1
@@ -160,7 +160,6 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
             "env_steps": counts["env_steps"], "episodes": counts["episodes"],
             "episode_return": episode.episode_return,
             "steps_per_second": episode.steps / max(time.time() - episode_start, 1e-9)})
-        pointmass.save_visits(environment, run_dir, "actor")
       due_eval = counts["env_steps"] >= min(next_eval, config.num_env_steps)
       if config.eval_episodes and due_eval:
         learner.publish()

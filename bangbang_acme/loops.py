@@ -4,12 +4,16 @@ the run API's rollouts.
 `run_episode(environment, actor)` acts until the episode ends (or `should_stop()`); a learning
 actor also records each step into replay (`observe`) and refreshes its parameters (`update`).
 `on_step` runs after every step (the single-process runner steps its learner there);
-`record(timestep, action, next_timestep)` sees every transition (rollouts keep them).
+`record(timestep, action, next_timestep)` sees every transition (rollouts keep them);
+`observers` (Acme's EnvironmentLoop observers, here only what the runs need: each one's
+`on_episode_end(episode)` after an episode that reached its last step) carry side effects of
+episodes that a task asks for (`environments.episode_observers`), so no runner special-cases a
+task.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Optional
+from typing import Callable, Optional, Protocol, Sequence
 
 import numpy as np
 
@@ -21,10 +25,15 @@ class Episode:
   finished: bool  # reached the environment's last step (not stopped early)
 
 
+class Observer(Protocol):
+  def on_episode_end(self, episode: Episode) -> None: ...
+
+
 def run_episode(environment, actor, *, learning: bool = False,
                 should_stop: Callable[[], bool] = lambda: False,
                 on_step: Optional[Callable[[], None]] = None,
-                record: Optional[Callable] = None) -> Episode:
+                record: Optional[Callable] = None,
+                observers: Sequence[Observer] = ()) -> Episode:
   timestep = environment.reset()
   if learning:
     actor.observe_first(timestep)
@@ -42,7 +51,11 @@ def run_episode(environment, actor, *, learning: bool = False,
     episode_return += timestep.reward
     if on_step is not None:
       on_step()
-  return Episode(steps, float(episode_return), bool(timestep.last()))
+  episode = Episode(steps, float(episode_return), bool(timestep.last()))
+  if episode.finished:
+    for observer in observers:
+      observer.on_episode_end(episode)
+  return episode
 
 
 def evaluate(environment, actor, episodes: int) -> tuple[float, float]:

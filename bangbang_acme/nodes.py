@@ -18,7 +18,7 @@ import numpy as np
 from dm_control.rl.control import PhysicsError
 
 from bangbang_acme import builder, checkpoint, loops, runs, stopping
-from bangbang_acme.environments import NonFiniteError, pointmass
+from bangbang_acme.environments import NonFiniteError, episode_observers
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.run_dir import RunLogger, atomic_write
 from bangbang_acme.stopping import log, run_until_stopped, watch_parent
@@ -246,8 +246,8 @@ class ActorNode:
     self._source = TimedSource(variable_source)
     self._actor = builder.make_actor(config, networks, self._source, self._adder, actor_id)
     self._logger = RunLogger(run_dir, self._label, "env_steps")
-    self._run_dir = run_dir
-    pointmass.restore_visits(self._environment, run_dir, self._label)
+    # A node cannot tell a fresh run from a resumed one: what its run directory holds decides.
+    self._observers = episode_observers(self._environment, run_dir, self._label, resume=True)
     self.dropped_episodes = 0
 
   def run_episode(self) -> dict:
@@ -260,7 +260,8 @@ class ActorNode:
 
     try:
       episode = loops.run_episode(self._environment, self._actor, learning=True,
-                                  should_stop=self._stop.is_set, on_step=on_step)
+                                  should_stop=self._stop.is_set, on_step=on_step,
+                                  observers=self._observers)
     except EPISODE_ERRORS as e:
       self.dropped_episodes += 1
       log(self._label, f"episode dropped after {steps[0]} steps: {type(e).__name__}: {e}")
@@ -275,7 +276,6 @@ class ActorNode:
            "steps_per_second": episode.steps / max(time.time() - start, 1e-9),
            **self._source.percentiles_ms()}
     self._logger.write(row)
-    pointmass.save_visits(self._environment, self._run_dir, self._label)
     return row
 
   def _new_adder(self):

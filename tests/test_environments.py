@@ -317,17 +317,29 @@ def test_pointmass_circles_continue_and_pay_inside_circles():
 
 
 def test_pointmass_visits_survive_a_restart(tmp_path):
-  from bangbang_acme.environments import pointmass
-  env = make_environment("pointmass:explore", seed=0)
-  ts = env.reset()
-  for _ in range(100):
-    ts = env.step(np.array([1.0, 1.0], np.float32))
-  pointmass.save_visits(env, str(tmp_path), "actor_0")
-  pointmass.save_visits(make_environment(TASK, seed=0), str(tmp_path), "actor_1")  # no visits
-  saved = pointmass.read_visits(str(tmp_path))
+  """The task's observer writes its visits after each finished episode of the loop, and one
+  made for a resumed run continues them; other tasks ask for no observer."""
+  from bangbang_acme import loops
+  from bangbang_acme.environments import episode_observers, pointmass
+
+  class Full:
+    def select_action(self, observation):
+      return np.array([1.0, 1.0], np.float32)
+
+  run_dir = str(tmp_path)
+  env = make_environment("pointmass:explore", seed=0, action_repeat=10)
+  observers = episode_observers(env, run_dir, "actor_0", resume=True)
+  assert episode_observers(make_environment(TASK, seed=0), run_dir, "actor_1", True) == []
+  stopped = loops.run_episode(env, Full(), observers=observers, should_stop=lambda: True)
+  assert not stopped.finished and pointmass.read_visits(run_dir) == {}
+  assert loops.run_episode(env, Full(), observers=observers).finished
+  saved = pointmass.read_visits(run_dir)
   assert list(saved) == ["actor_0"]
+  np.testing.assert_array_equal(saved["actor_0"].counts, env.task.visits.counts)
   fresh = make_environment("pointmass:explore", seed=0)
-  pointmass.restore_visits(fresh, str(tmp_path), "actor_0")
+  episode_observers(fresh, run_dir, "actor_0", resume=False)
+  assert fresh.task.visits.steps == 0  # a fresh run starts its own
+  episode_observers(fresh, run_dir, "actor_0", resume=True)
   np.testing.assert_array_equal(fresh.task.visits.counts, env.task.visits.counts)
   np.testing.assert_array_equal(fresh.task.visits.first, env.task.visits.first)
   assert fresh.task.visits.steps == env.task.visits.steps and fresh.task.visits.trail

@@ -99,6 +99,30 @@ def test_actor_writes_replay_and_drops_a_diverged_episode(setup):
   assert os.path.exists(os.path.join(run_dir, "logs", "actor_0.csv"))
 
 
+def test_actor_keeps_what_its_tasks_observers_keep(tmp_path):
+  """The node asks every task for its episode observers, naming none: point-mass visits are
+  written after each episode and continued by the actor of a resumed program."""
+  from bangbang_acme.environments import pointmass
+  config = load_config("configs/smoke.toml", OVERRIDES + ["task=pointmass:explore"])
+  server = reverb.Server(builder.make_tables(config, builder.make_env(config)), port=None)
+  stop, run_dir = threading.Event(), str(tmp_path)
+  counter = nodes.CounterNode(run_dir, stop)
+  try:
+    address = f"localhost:{server.port}"
+    actor = nodes.ActorNode(config, run_dir, 0, address, Params(config), counter, stop)
+    actor.run_episode()
+    first = pointmass.read_visits(run_dir)["actor_0"]
+    assert first.steps >= 1000  # control steps: 100 actions, each repeated 10 times
+    # (A second episode here would wait on the rate limiter: nothing samples this table.)
+    again = nodes.ActorNode(config, run_dir, 0, address, Params(config), counter, stop)
+    continued = again._environment.task.visits
+    assert continued.steps == first.steps
+    np.testing.assert_array_equal(continued.counts, first.counts)
+  finally:
+    stop.set()
+    server.stop()
+
+
 def test_actor_stops_at_the_step_limit_within_one_episode(setup):
   config, run_dir, address, counter, stop = setup
   counter.increment(env_steps=config.num_env_steps - 10)

@@ -9,8 +9,10 @@ at |u| = 1, arena [-0.3, 0.3]^2, 1000 steps of 0.02 s), with this project's task
 
 The task records where the mass goes (`Visits`: cells of a `GRID` x `GRID` grid over the arena,
 the control step each cell was first entered, a trail of every `TRAIL_EVERY`-th position).
-The runners save it per actor into `<run_dir>/visits/<actor>.npz` after each episode
-(`save_visits`) and restore it on resume. A resumed `circles` run restarts at the centre.
+Its `VisitsObserver`, an observer of the episode loop that the task hands out
+(`episode_observers`, which the runners ask every task for without naming any), keeps it per
+actor in `<run_dir>/visits/<actor>.npz`: restored when made for a resumed run, written after
+each finished episode. A resumed `circles` run restarts at the centre.
 """
 from __future__ import annotations
 
@@ -115,6 +117,9 @@ def _task_class():
       return float(sum(value for cx, cy, r, value in self._circles
                        if (x - cx) ** 2 + (y - cy) ** 2 <= r * r))
 
+    def episode_observers(self, run_dir: str, label: str, resume: bool) -> list:
+      return [VisitsObserver(self, run_dir, label, resume)]
+
   return Exploration
 
 
@@ -131,24 +136,20 @@ def load(name: str, random=None, time_limit: float = 20.0):
   return control.Environment(physics, task, time_limit=time_limit)
 
 
-def _visits_of(environment):
-  task = getattr(environment, "task", None)
-  return getattr(task, "visits", None)
+class VisitsObserver:
+  """An observer of the episode loop (`loops.run_episode(observers=...)`): the task's `Visits`
+  across stops, continued from `visits/<label>.npz` when made with `resume` (and the file
+  exists), written there (atomically) after every finished episode."""
 
+  def __init__(self, task, run_dir: str, label: str, resume: bool):
+    self._task = task
+    self._path = os.path.join(run_dir, VISITS_DIR, f"{label}.npz")
+    if resume and os.path.exists(self._path):
+      task.visits = Visits.load(self._path)
 
-def save_visits(environment, run_dir: str, label: str):
-  """Writes the environment's `Visits` (if its task keeps one) to `visits/<label>.npz`."""
-  from bangbang_acme.run_dir import atomic_write
-  visits = _visits_of(environment)
-  if visits is not None:  # atomic_write makes the folder
-    atomic_write(os.path.join(run_dir, VISITS_DIR, f"{label}.npz"), visits.to_bytes(), mode="wb")
-
-
-def restore_visits(environment, run_dir: str, label: str):
-  """On resume: continue the `Visits` saved by `save_visits`, if the task keeps one."""
-  path = os.path.join(run_dir, VISITS_DIR, f"{label}.npz")
-  if _visits_of(environment) is not None and os.path.exists(path):
-    environment.task.visits = Visits.load(path)
+  def on_episode_end(self, episode):
+    from bangbang_acme.run_dir import atomic_write
+    atomic_write(self._path, self._task.visits.to_bytes(), mode="wb")  # makes the folder
 
 
 def read_visits(run_dir: str) -> dict:
