@@ -101,7 +101,22 @@ def test_disturbances_smoke(out):
     assert all(len(r) == 2 for r in entry["returns"].values())
     # The undisturbed evaluation repeats the baseline's seeds: its relative return is exactly 1.
     assert results[f"cartpole:swingup/{head}/relative"]["none"] == [1.0]
-  assert "| cartpole:swingup | Gaussian | 1.00 ± 0.00 |" in table
+  assert "| cartpole:swingup | Gaussian | 1 | 1.00 |" in table
+  assert_redraws(directory, "disturbances", table)
+
+
+def assert_redraws(directory, name, table):
+  """--report on a copy of the study folder alone (its runs out of reach) writes the same
+  table and a new figure."""
+  import shutil
+  import tempfile
+  with tempfile.TemporaryDirectory() as tmp:
+    shutil.copytree(directory, os.path.join(tmp, name))
+    os.remove(os.path.join(tmp, name, f"{name}.png"))
+    study(name, "--report", "--out", tmp)
+    assert_png(os.path.join(tmp, name, f"{name}.png"))
+    with open(os.path.join(tmp, name, "table.md")) as f:
+      assert f.read() == table
 
 
 def test_physics_transfer_smoke(out):
@@ -112,7 +127,8 @@ def test_physics_transfer_smoke(out):
     relative = results[f"cartpole:swingup/{head}/relative"]
     assert sorted(relative) == ["none", "pole_length", "pole_mass", "slider_damping"]
     assert relative["none"] == [1.0]
-  assert "| task | head | none | pole_mass | pole_length | slider_damping |" in table
+  assert "| task | head | seeds | none | pole_mass | pole_length | slider_damping |" in table
+  assert_redraws(directory, "physics_transfer", table)
 
 
 @pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
@@ -120,16 +136,21 @@ def test_penalties_smoke(out):
   study("penalties", *SMOKE, "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "penalties")
   assert_png(os.path.join(directory, "penalties.png"))
-  with open(os.path.join(directory, "rollouts.json")) as f:
-    rollouts = json.load(f)
   # Bang-bang's |a| = 1 always: the quadratic penalty is 0.5 per physics step, 250 agent steps
   # x action repeat 4 per episode.
-  quadratic = rollouts[base.RunSpec("cartpole:swingup", "bang_bang", 0, "pen-quadratic").key]
+  quadratic = results[base.RunSpec("cartpole:swingup", "bang_bang", 0, "pen-quadratic").key]
   assert quadratic["saturated"] == 1.0
   assert np.allclose(np.subtract(quadratic["nominal"], quadratic["penalised"]), 0.5 * 1000)
-  plain = rollouts[base.RunSpec("cartpole:swingup", "bang_bang", 0).key]
+  # The transfer is on the nominal return; its undisturbed condition repeats the rollout.
+  assert quadratic["transfer"]["none"] == quadratic["nominal"]
+  assert sorted(quadratic["transfer"]) == sorted(
+      ["none", "control frequency", "noise", "delay", "stuck", "dropped"])
+  assert np.abs(quadratic["mean_actions"]).min() == 1.0 and len(quadratic["mean_actions"]) == 250
+  plain = results[base.RunSpec("cartpole:swingup", "bang_bang", 0).key]
   assert plain["nominal"] == plain["penalised"]
-  assert {"cartpole:swingup none/bang_bang", "cartpole:swingup both/bang_bang"} <= set(results)
+  assert {"cartpole:swingup/bang_bang/none", "cartpole:swingup/bang_bang/both"} <= set(results)
+  assert results["cartpole:swingup/bang_bang/none"]["relative"]["none"] == [1.0]
+  assert_redraws(directory, "penalties", table)
 
 
 @pytest.mark.slow  # ~40 s; CI runs it (make test-all)

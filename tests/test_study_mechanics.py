@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bangbang_acme import runs
-from bangbang_acme.studies import STUDIES, base, learning_curves
+from bangbang_acme.studies import STUDIES, base, penalties
 from study_commands import assert_png, outputs, study
 
 
@@ -35,7 +35,7 @@ def test_report_of_the_committed_fixture(tmp_path):
 def test_report_errors_say_what_to_do(tmp_path):
   result = study("heads", "--report", "--out", str(tmp_path), check=False)
   assert result.returncode == 2 and "holds no manifest.json" in result.stderr
-  result = study("penalties", "--report", "--out", str(tmp_path), check=False)
+  result = study("cloning", "--report", "--out", str(tmp_path), check=False)
   assert result.returncode == 2 and "cannot redraw" in result.stderr
   # A pointmass folder from before the study kept its grids: says how to remake it.
   import json
@@ -82,7 +82,7 @@ def test_penalty_bookkeeping_matches_the_wrappers():
   penalised.reset(), nominal.reset()
   actions = np.random.default_rng(0).uniform(-1.5, 1.5, (40, 1))
   loss = sum(nominal.step(a).reward - penalised.step(a).reward for a in actions)
-  assert loss == pytest.approx(learning_curves.penalty(options, actions))
+  assert loss == pytest.approx(penalties.penalty(options, actions))
 
 
 def test_cloning_labels_are_the_nearest_atoms():

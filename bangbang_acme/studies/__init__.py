@@ -19,12 +19,12 @@ import time
 
 from bangbang_acme import cli, heads, runs
 from bangbang_acme.studies import (algorithms, base, behaviour, distillation, exploration,
-                                   learning_curves, optimal_control, progress)
+                                   learning_curves, optimal_control, penalties, progress)
 
 
 STUDIES = {study.name: study for study in (
     learning_curves.Heads(), behaviour.Histograms(), behaviour.Disturbances(),
-    learning_curves.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum(),
+    penalties.Penalties(), learning_curves.Sparse(), optimal_control.Pendulum(),
     distillation.Cloning(), learning_curves.Physics(), behaviour.PhysicsTransfer(),
     exploration.Pointmass(), algorithms.Algorithms())}
 

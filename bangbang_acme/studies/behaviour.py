@@ -9,7 +9,7 @@ import numpy as np
 from bangbang_acme import runs
 from bangbang_acme.environments import PAPER_ACTION_REPEAT, PAPER_DISTURBANCES
 from bangbang_acme.studies import base, learning_curves
-from bangbang_acme.studies.base import HEAD_COLORS, HEAD_LABELS, RunSpec
+from bangbang_acme.studies.base import RunSpec
 
 BINS = 11                  # per action dimension over [-1, 1] (the paper's figure)
 HISTOGRAM_STEPS = 1000     # greedy steps aggregated per run
@@ -19,6 +19,7 @@ SATURATED = 0.9            # "at a bound": |a| >= 0.9, within 0.1 of it
 # Gaussian's action components lies within 0.1 of a bound, pooled over seeds.
 CLAIM_DOMAINS = ("finger", "walker", "quadruped")
 CLAIM_SHARE = 0.5
+TRAJECTORIES = 20  # per transfer estimate: the paper's 4 seeds x 5 episodes
 
 
 def saturation(actions) -> float:
@@ -159,16 +160,60 @@ def physics_conditions(task: str) -> dict:
   return {"none": {}, **{s: {"physics": s} for s in perturbations.settings(task.split(":")[0])}}
 
 
+def ratio(values) -> str:
+  """'mean ± std' of ratios over seeds at 2 decimals; one seed is its value alone."""
+  if not len(values):
+    return "–"
+  return f"{values[0]:.2f}" if len(values) == 1 else f"{np.mean(values):.2f} ± {np.std(values):.2f}"
+
+
+def transfer_episodes(options, specs, task: str) -> int:
+  """Greedy episodes per run and condition: `TRAJECTORIES` per estimate over the task's seeds
+  (rounded up: 7 each for 3 seeds), unless --episodes (or --smoke: 1) says otherwise."""
+  if options.episodes:
+    return options.episodes
+  if options.smoke:
+    return 1
+  seeds = {spec.seed for spec, _ in specs if spec.task == task}
+  return -(-TRAJECTORIES // max(1, len(seeds)))
+
+
 class Disturbances(_OnHeadRuns):
+  """Transfer of each run's final greedy policy to the paper's disturbances (its table
+  "Disturbances", per domain), `TRAJECTORIES` episodes per estimate; per run `transfer.json`
+  in the study folder, so `--report` redraws."""
   name = "disturbances"
   doc = "Transfer to disturbances: return relative to undisturbed"
   ylabel = "return / undisturbed return"
   conditions = staticmethod(conditions)
+  DATA = "transfer.json"
 
   def analyse(self, options, specs, out_dir):
+    episodes = {task: transfer_episodes(options, specs, task)
+                for task in {spec.task for spec, _ in specs}}
+    base.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
+        spec, source, target, episodes[spec.task]))
+    self.draw(out_dir)
+
+  def collect(self, spec, run_directory, data_directory, episodes: int):
+    import json
+    from bangbang_acme.run_dir import atomic_write
+    run = runs.load_run(run_directory)
+    # The same seeds for every condition: 'none' repeats the baseline exactly.
+    returns = {name: [float(t.episode_return) for t in runs.rollout(
+        run.make_environment(**changes), runs.policy(run), episodes)]
+        for name, changes in self.conditions(spec.task).items()}
+    atomic_write(os.path.join(data_directory, self.DATA),
+                 json.dumps({"episodes": episodes, "returns": returns}))
+
+  def report(self, out_dir):
+    self.draw(out_dir)
+
+  def draw(self, out_dir):
+    import json
+    specs, manifest = base.read_manifest(out_dir)
     plt = base.pyplot()
-    episodes = options.episodes or (1 if options.smoke else 5)
-    results, rows = {}, []
+    results, rows, episodes = {}, [], set()
     tasks = list(dict.fromkeys(s.task for s, _ in specs))
     heads = list(dict.fromkeys(s.head for s, _ in specs))
     figure, axes = plt.subplots(1, len(tasks), figsize=(6.5 * len(tasks), 3.6), squeeze=False)
@@ -180,24 +225,23 @@ class Disturbances(_OnHeadRuns):
         for spec, _ in specs:
           if spec.task != task or spec.head != head:
             continue
-          run = runs.load_run(base.run_dir(options, spec))
-          returns = {}
-          for name, changes in self.conditions(task).items():
-            # The same seeds for every condition: 'none' repeats the baseline exactly.
-            environment = run.make_environment(**changes)
-            returns[name] = [t.episode_return for t in
-                             runs.rollout(environment, runs.policy(run), episodes)]
-          baseline = float(np.mean(returns["none"]))
+          with open(os.path.join(base.data_dir(out_dir, spec), self.DATA)) as f:
+            entry = json.load(f)
+          returns, baseline = entry["returns"], float(np.mean(entry["returns"]["none"]))
+          episodes.add(entry["episodes"])
           results[spec.key] = {"returns": returns, "baseline": baseline}
           for name in names:
             relative[name].append(float(np.mean(returns[name])) / baseline if baseline else
                                   float("nan"))
+        if not any(relative.values()):
+          continue
+        style = base.head_style(head)
         means = [np.mean(relative[n]) if relative[n] else np.nan for n in names]
         stds = [np.std(relative[n]) if relative[n] else np.nan for n in names]
         ax.bar(np.arange(len(names)) + (j - (len(heads) - 1) / 2) * width, means, width,
-               yerr=stds, color=HEAD_COLORS.get(head), label=HEAD_LABELS.get(head, head))
-        cells = {n: f"{m:.2f} ± {s:.2f}" for n, m, s in zip(names, means, stds)}
-        rows.append((task, HEAD_LABELS.get(head, head), cells))
+               yerr=stds, color=style["color"], label=style["label"])
+        cells = {n: ratio(relative[n]) for n in names}
+        rows.append((task, style["label"], len(relative["none"]), cells))
         results[f"{task}/{head}/relative"] = relative
       ax.set_xticks(np.arange(len(names)))
       ax.set_xticklabels(names, rotation=20, fontsize=8)
@@ -206,14 +250,19 @@ class Disturbances(_OnHeadRuns):
       ax.axhline(1.0, color="k", lw=0.6)
       ax.grid(alpha=0.3, axis="y")
     axes.flat[-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # off the bars
-    figure.suptitle(f"{self.doc} ({episodes} greedy episodes per seed and condition)")
+    per_seed = ", ".join(map(str, sorted(episodes)))
+    figure.suptitle(f"{self.doc} ({per_seed} greedy episodes per seed and condition)"
+                    + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
+    base.stamp_smoke(figure, manifest)
     columns = list(dict.fromkeys(n for task in tasks for n in self.conditions(task)))
-    table = base.markdown_table(["task", "head"] + columns, [
-        [task, head] + [cells.get(n, "–") for n in columns] for task, head, cells in rows])
+    table = base.markdown_table(["task", "head", "seeds"] + columns, [
+        [task, head, seeds] + [cells.get(n, "–") for n in columns]
+        for task, head, seeds, cells in rows])
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.budget_line(specs, options) +
-                       f"{episodes} greedy episodes per seed and condition; the same "
+                       base.manifest_line(manifest) +
+                       f"{per_seed} greedy episodes per seed and condition (the paper's "
+                       f"{TRAJECTORIES} trajectories per estimate over the seeds); the same "
                        "environment seeds for every condition.\n")
 
 

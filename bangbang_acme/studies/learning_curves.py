@@ -1,11 +1,12 @@
-"""Studies that compare heads by their learning curves: `heads`, `penalties`, `sparse`."""
+"""Studies that compare heads by their learning curves: `heads`, `sparse`, `physics` (and the
+base of `algorithms` and `penalties`)."""
 from __future__ import annotations
 
 import numpy as np
 
 from bangbang_acme import runs
 from bangbang_acme.studies import base, protocol
-from bangbang_acme.studies.base import HEAD_LABELS, RunSpec
+from bangbang_acme.studies.base import RunSpec
 
 PROTOCOL = protocol.load()
 
@@ -214,69 +215,6 @@ class Heads(_CurveStudy):
             "published level at that many env steps?\n\n" + base.markdown_table(
                 ["task", "budget", "published level", "80 %", "our Gaussian (final)",
                  "long enough"], rows))
-
-
-class Penalties(_CurveStudy):
-  """Training with a quadratic action penalty r - 0.5 Σa²/|A|, an action-difference penalty
-  r - 0.5 Σ(a - a_prev)²/|A| (previous action in the observation), and both. The curves show
-  the penalised objective; the table adds the nominal return and saturation of greedy rollouts."""
-  name = "penalties"
-  doc = "Training under action penalties (return on the penalised objective)"
-  tasks = ("cartpole:swingup", "walker:walk")
-  PENALTIES = {
-      "none": (),
-      "quadratic": ("environment.action_penalty=0.5",),
-      "difference": ("environment.action_difference_penalty=0.5",),
-      "both": ("environment.action_penalty=0.5", "environment.action_difference_penalty=0.5"),
-  }
-
-  report = None  # its rollout table is not redrawn from the study folder yet
-
-  def variants(self, task):
-    return [(f"{task} {name}", task, "base" if name == "none" else f"pen-{name}", overrides)
-            for name, overrides in self.PENALTIES.items()]
-
-  def analyse(self, options, specs, out_dir):
-    super().analyse(options, specs, out_dir)
-    # The nominal (unpenalised) return and the saturation of each run's greedy rollouts.
-    from bangbang_acme.studies import behaviour
-    episodes = options.episodes or (1 if options.smoke else 3)
-    rows, results = [], {}
-    for spec, _ in specs:
-      run = runs.load_run(base.run_dir(options, spec))
-      trajectories = runs.rollout(run.make_environment(), runs.policy(run), episodes)
-      penalised = [t.episode_return for t in trajectories]
-      nominal = [t.episode_return + penalty(run.config.environment, t.actions)
-                 for t in trajectories]
-      actions = np.concatenate([t.actions for t in trajectories])
-      results[spec.key] = {"penalised": penalised, "nominal": nominal,
-                           "saturated": behaviour.saturation(actions)}
-      rows.append([spec.task, spec.variant, HEAD_LABELS.get(spec.head, spec.head), spec.seed,
-                   f"{np.mean(penalised):.1f}", f"{np.mean(nominal):.1f}",
-                   f"{behaviour.saturation(actions):.2f}"])
-    table = base.markdown_table(["task", "variant", "head", "seed", "penalised return",
-                                 "nominal return", "share \\|a\\| > 0.9"], rows)
-    import json
-    import os
-    from bangbang_acme.run_dir import atomic_write
-    with open(os.path.join(out_dir, "table.md")) as f:
-      curves_table = f.read()
-    atomic_write(os.path.join(out_dir, "table.md"), curves_table +
-                 f"\nGreedy rollouts ({episodes} episode(s) per run):\n\n{table}")
-    atomic_write(os.path.join(out_dir, "rollouts.json"), json.dumps(results, indent=2))
-
-
-def penalty(options, actions: np.ndarray) -> float:
-  """The total penalty that the environment's penalty wrappers took from an episode of
-  `actions` ([T, |A|], one per agent step), so penalised return + this = nominal return.
-  Exact for action_repeat 1 (the quadratic penalty acts per physics step, inside repeat)."""
-  a = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-  cost = np.abs(a) ** options.action_penalty_power
-  total = options.action_penalty * float(np.sum(np.mean(cost, axis=1))) * options.action_repeat
-  if options.action_difference_penalty:
-    previous = np.concatenate([np.zeros_like(a[:1]), a[:-1]])
-    total += options.action_difference_penalty * float(np.sum(np.mean((a - previous) ** 2, 1)))
-  return total
 
 
 class Sparse(_CurveStudy):
