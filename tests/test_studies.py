@@ -281,9 +281,11 @@ def test_cloning_smoke(out):
     assert [r["labelled_steps"] for r in rows] == [250, 500]  # DAgger: the data aggregate
     assert all(np.isfinite(r["loss"]) for r in rows)
   assert "| cartpole:swingup | Bang-Bang | 1 |" in table
-  # Students are cached: a rerun analyses without cloning again.
+  # Students are kept in the study folder: a rerun analyses without cloning again, and
+  # --report redraws from the folder alone.
   again = study("cloning", *SMOKE, "--out", out)
   assert "cloning cartpole" not in again.stdout
+  assert_redraws(directory, "cloning", table)
 
 
 def test_run_api_reproduces_the_final_evaluation(out):

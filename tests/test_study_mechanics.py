@@ -35,8 +35,6 @@ def test_report_of_the_committed_fixture(tmp_path):
 def test_report_errors_say_what_to_do(tmp_path):
   result = study("heads", "--report", "--out", str(tmp_path), check=False)
   assert result.returncode == 2 and "holds no manifest.json" in result.stderr
-  result = study("cloning", "--report", "--out", str(tmp_path), check=False)
-  assert result.returncode == 2 and "cannot redraw" in result.stderr
   # A pointmass folder from before the study kept its grids: says how to remake it.
   import json
   folder = tmp_path / "pointmass"

@@ -37,10 +37,7 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
     raise ValueError(f"unknown study {name!r}; studies: {', '.join(STUDIES)}")
   study = STUDIES[name]
   out_dir = os.path.join(options.out, name)
-  if report:
-    if getattr(study, "report", None) is None:
-      raise ValueError(f"the {name} study cannot redraw from its folder yet (--report works "
-                       f"for: {', '.join(n for n, s in STUDIES.items() if getattr(s, 'report', None))})")
+  if report:  # every study redraws from its folder alone
     study.report(out_dir)
     log(f"redrew {out_dir} from its data ({', '.join(sorted(os.listdir(out_dir)))})")
     return out_dir

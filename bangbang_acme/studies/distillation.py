@@ -11,7 +11,7 @@ import numpy as np
 from bangbang_acme import cloning, runs
 from bangbang_acme.run_dir import atomic_write
 from bangbang_acme.studies import base, learning_curves
-from bangbang_acme.studies.base import HEAD_COLORS, HEAD_LABELS, RunSpec
+from bangbang_acme.studies.base import RunSpec
 
 STUDENTS = ("gaussian", "bang_bang")
 
@@ -23,6 +23,9 @@ def settings(options) -> cloning.CloningConfig:
 
 
 class Cloning:
+  """One student per teacher and student head, seeded like its teacher; per teacher run, each
+  student's curve and the teacher's return in `student-<head>.json` of the study folder (the
+  cache a rerun reuses, and what `--report` redraws from)."""
   name = "cloning"
   doc = "Behavioural cloning from a Gaussian teacher"
   tasks = ("cartpole:swingup", "walker:walk")
@@ -30,67 +33,90 @@ class Cloning:
   def runs(self, options):
     return [(RunSpec(task, "gaussian", seed), learning_curves.budget(options, task))
             for task in options.pick("tasks", self.tasks)
-            for seed in options.pick("seeds", (0,) if options.smoke else (0, 1))]
+            for seed in learning_curves.seeds(options, task)]
 
-  def _student(self, options, spec, head, out_dir, log):
-    """One student's learning curve, cached in out_dir/students/ (a rerun reuses it)."""
-    path = os.path.join(out_dir, "students", f"{spec.key}-student-{head.replace(':', '')}.json")
-    if os.path.exists(path):
-      with open(path) as f:
-        return json.load(f)
+  @staticmethod
+  def student_file(head: str) -> str:
+    return f"student-{head.replace(':', '')}.json"
+
+  def collect(self, options, spec, run_directory, data_directory, log):
+    """Each student of the teacher at `run_directory`, unless the folder has it already."""
     from bangbang_acme import builder
-    teacher = runs.load_run(base.run_dir(options, spec))
-    config = dataclasses.replace(teacher.config, policy=head)
-    environment = teacher.make_environment()
-    networks = builder.make_networks(config, environment)
-    log(f"  cloning {spec.key} into a {head} student")
-    rows = cloning.clone(runs.policy(teacher), networks,
-                         lambda offset: teacher.make_environment(seed_offset=offset),
-                         settings(options), seed=spec.seed, log=log)
-    episodes = options.episodes or (1 if options.smoke else 5)
-    teacher_returns = [t.episode_return for t in
-                       runs.rollout(environment, runs.policy(teacher), episodes)]
-    result = {"rows": rows, "teacher": teacher_returns,
-              "settings": dataclasses.asdict(settings(options))}
-    atomic_write(path, json.dumps(result))
-    return result
+    for head in options.pick("heads", STUDENTS):
+      path = os.path.join(data_directory, self.student_file(head))
+      if os.path.exists(path):
+        continue
+      teacher = runs.load_run(run_directory)
+      config = dataclasses.replace(teacher.config, policy=head)
+      environment = teacher.make_environment()
+      networks = builder.make_networks(config, environment)
+      log(f"  cloning {spec.key} into a {head} student")
+      rows = cloning.clone(runs.policy(teacher), networks,
+                           lambda offset: teacher.make_environment(seed_offset=offset),
+                           settings(options), seed=spec.seed, log=log)
+      episodes = options.episodes or (1 if options.smoke else 5)
+      teacher_returns = [t.episode_return for t in
+                         runs.rollout(environment, runs.policy(teacher), episodes)]
+      atomic_write(path, json.dumps({"head": head, "rows": rows, "teacher": teacher_returns,
+                                     "settings": dataclasses.asdict(settings(options))}))
 
   def analyse(self, options, specs, out_dir, log=print):
+    base.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
+        options, spec, source, target, log))
+    self.draw(out_dir)
+
+  def report(self, out_dir):
+    self.draw(out_dir)
+
+  def draw(self, out_dir):
+    specs, manifest = base.read_manifest(out_dir)
     plt = base.pyplot()
-    students = options.pick("heads", STUDENTS)
     tasks = list(dict.fromkeys(s.task for s, _ in specs))
-    figure, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
-    results, rows = {}, []
+    figure, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.9), squeeze=False)
+    results, rows, settings_seen = {}, [], []
     for ax, task in zip(axes.flat, tasks):
-      teacher_returns = []
-      for head in students:
-        curves, finals = [], []
-        for spec, _ in specs:
-          if spec.task != task:
-            continue
-          student = self._student(options, spec, head, out_dir, log)
-          results[f"{spec.key}/{head}"] = student
-          teacher_returns += student["teacher"] if head == students[0] else []
-          curves.append([r["return_mean"] for r in student["rows"]])
-          finals.append(curves[-1][-1])
-          steps = [r["labelled_steps"] for r in student["rows"]]
-        returns = np.asarray(curves)
+      students, teacher_returns = {}, []
+      for spec, _ in specs:
+        if spec.task != task:
+          continue
+        directory = base.data_dir(out_dir, spec)
+        files = [n for n in sorted(os.listdir(directory))
+                 if n.startswith("student-") and n.endswith(".json")]
+        for name in files:
+          with open(os.path.join(directory, name)) as f:
+            student = json.load(f)
+          students.setdefault(student["head"], []).append(student)
+          results[f"{spec.key}/{student['head']}"] = student
+          settings_seen.append(student["settings"])
+        if files:  # the teacher's own return, once per teacher (each student file has it)
+          teacher_returns.append(float(np.mean(student["teacher"])))
+      for head in sorted(students, key=lambda h: (h not in base.HEADS, h)):
+        group, style = students[head], base.head_style(head)
+        steps = [r["labelled_steps"] for r in group[0]["rows"]]
+        returns = np.asarray([[r["return_mean"] for r in s["rows"]] for s in group])
         mean, std = returns.mean(0), returns.std(0)
-        ax.plot(steps, mean, color=HEAD_COLORS.get(head), label=f"{HEAD_LABELS.get(head)} student")
-        ax.fill_between(steps, mean - std, mean + std, color=HEAD_COLORS.get(head), alpha=0.2)
-        rows.append([task, HEAD_LABELS.get(head, head), len(finals), base.mean_std(finals),
+        ax.plot(steps, mean, color=style["color"], marker=style["marker"], markersize=4,
+                label=f"{style['label']} student ({len(group)})")
+        ax.fill_between(steps, mean - std, mean + std, color=style["color"], alpha=0.2)
+        rows.append([task, style["label"], len(group), base.mean_std(returns[:, -1]),
                      base.mean_std(teacher_returns)])
-      ax.axhline(np.mean(teacher_returns), color="k", ls="--", lw=0.8, label="Gaussian teacher")
+      if teacher_returns:
+        ax.axhline(np.mean(teacher_returns), color="k", ls="--", lw=0.8,
+                   label=f"Gaussian teacher ({len(teacher_returns)})")
       ax.set_title(task)
       ax.set_xlabel("labelled states (student's own visits)")
       ax.set_ylabel("student greedy return")
       ax.grid(alpha=0.3)
-      ax.legend(fontsize=8)
-    figure.suptitle(self.doc)
+      ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3,
+                frameon=False)  # below the panel, never over a curve
+    figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
+    base.stamp_smoke(figure, manifest)
     table = base.markdown_table(["task", "student", "teachers", "final student return",
-                                 "teacher return"], rows)
-    preamble = (base.budget_line(specs, options) + "Teachers: the Gaussian runs listed. DAgger "
-                f"settings: {dataclasses.asdict(settings(options))}; one student per teacher, "
+                                 "teacher return (mean per teacher)"], rows)
+    distinct = [json.loads(t) for t in dict.fromkeys(json.dumps(s, sort_keys=True)
+                                                     for s in settings_seen)]
+    preamble = (base.manifest_line(manifest) + "Teachers: the Gaussian runs listed. DAgger "
+                f"settings: {'; '.join(map(str, distinct))}; one student per teacher, "
                 "seeded like it.\n")
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results, preamble)
