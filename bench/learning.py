@@ -13,7 +13,8 @@ steady-climb column and curves, and `sampled.png` draws both curves of each run.
 directory already holds a finished run is read, not rerun, so an interrupted benchmark
 continues where it stopped.
 `--report` trains nothing: it reads the finished runs among --heads x --seeds (per head, the
-seeds it has) and reports them.
+seeds it has) and reports them; a run directory without this script's result (a study's run,
+or its data copied into a results folder) is read from its evaluator CSV.
 
   .venv/bin/python bench/learning.py --heads gaussian,bang_bang --seeds 0,1 \\
       [--config configs/cartpole_swingup.toml] [--num_env_steps 100000] [--runner local] \\
@@ -52,7 +53,7 @@ def train(args, head: str, seed: int, run_dir: str):
     with open(result_path) as f:
       return json.load(f)
   if args.report:
-    return None
+    return result_from_logs(run_dir, head, seed)
   if os.path.exists(run_dir):
     raise SystemExit(f"{run_dir} holds an unfinished run: move it away to rerun it")
   command = [sys.executable, os.path.join(ROOT, RUNNERS[args.runner]), "--config", args.config,
@@ -90,6 +91,26 @@ def train(args, head: str, seed: int, run_dir: str):
   with open(result_path, "w") as f:
     json.dump(result, f)
   return result
+
+
+def result_from_logs(run_dir: str, head: str, seed: int):
+  """The result of a run that another command trained (a study's run, or its data copied into
+  a results folder: no bench-result.json), from its evaluator CSV alone; None without one.
+  Its seconds count from its first evaluation, since its start was not recorded."""
+  evaluator = runs.read_log(run_dir, "evaluator")
+  if not evaluator or not len(evaluator.get("env_steps", ())):
+    return None
+  times = evaluator["time"]
+  evaluations = [{"env_steps": int(steps), "seconds": float(when - times[0]),
+                  "return": float(ret)}
+                 for steps, when, ret in zip(evaluator["env_steps"], times,
+                                             evaluator["return_mean"])]
+  wall = max(float(times[-1] - times[0]), 1e-9)
+  env_steps = evaluations[-1]["env_steps"]
+  learner_steps = int(evaluator["learner_steps"][-1]) if "learner_steps" in evaluator else 0
+  return {"head": head, "seed": seed, "wall_seconds": wall, "env_steps": env_steps,
+          "learner_steps": learner_steps, "sgd_steps_per_second": learner_steps / wall,
+          "env_steps_per_second": env_steps / wall, "evaluations": evaluations}
 
 
 def first_reaching(evaluations: list, threshold: float):

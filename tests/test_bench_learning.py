@@ -60,6 +60,19 @@ def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
                          text=True, timeout=120)
   assert empty.returncode != 0 and "no finished runs" in empty.stderr
   assert not os.path.exists(tmp_path / "empty" / "runs")
+  # A run another command trained (only its evaluator CSV, as a study folder holds it) is read
+  # from that CSV: the same returns at the same env steps.
+  import shutil
+  os.makedirs(out / "runs" / "gaussian-s1" / "logs")
+  shutil.copy(out / "runs" / "gaussian-s0" / "logs" / "evaluator.csv",
+              out / "runs" / "gaussian-s1" / "logs" / "evaluator.csv")
+  read = subprocess.run(report + ["--out", str(out)], capture_output=True, text=True,
+                        timeout=120)
+  assert read.returncode == 0, read.stderr[-2000:]
+  rows = list(csv.DictReader(open(out / "evaluations.csv")))
+  by_seed = {seed: [(e["env_steps"], e["return"]) for e in rows
+                    if e["head"] == "gaussian" and e["seed"] == seed] for seed in ("0", "1")}
+  assert by_seed["1"] == by_seed["0"] and len(by_seed["1"]) == 2
 
 
 def test_every_ablation_variant_is_a_valid_config_that_differs_from_the_defaults(monkeypatch):
