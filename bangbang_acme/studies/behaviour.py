@@ -127,7 +127,7 @@ class Histograms(_OnHeadRuns):
                    "no" if task == "cartpole:swingup" else None)
           claim = ("yes" if at_bounds else "no") + (f" (paper: {paper})" if paper else "")
         rows.append([task, style["label"], len(fractions),
-                     f"{np.mean(fractions):.2f} ± {np.std(fractions):.2f}", claim,
+                     ratio(fractions), claim,
                      " ".join(str(int(c)) for c in counts)])
     figure.suptitle(f"Greedy actions, {HISTOGRAM_STEPS} steps per run, {BINS} bins per "
                     "dimension, seeds and dimensions pooled"
