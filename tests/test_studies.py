@@ -103,6 +103,16 @@ def test_disturbances_smoke(out):
     assert results[f"cartpole:swingup/{head}/relative"]["none"] == [1.0]
   assert "| cartpole:swingup | Gaussian | 1 | 1.00 |" in table
   assert_redraws(directory, "disturbances", table)
+  # Rollouts of an unchanged run's checkpoint are not redone at the same settings; new
+  # settings redo them.
+  data = os.path.join(directory, "runs", base.RunSpec("cartpole:swingup", "gaussian", 0).key,
+                      "transfer.json")
+  written = os.stat(data).st_mtime_ns
+  study("disturbances", *SMOKE, "--out", out, "--episodes", "2")
+  assert os.stat(data).st_mtime_ns == written
+  study("disturbances", *SMOKE, "--out", out, "--episodes", "1")
+  with open(data) as f:
+    assert json.load(f)["episodes"] == 1
 
 
 def assert_redraws(directory, name, table):

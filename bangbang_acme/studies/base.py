@@ -326,6 +326,20 @@ def latest_checkpoint(directory: str):
     return None
 
 
+def analysed(data_path: str, run_directory: str, **settings):
+  """(source, up to date): `source` names what a study's per-run analysis is made from (the
+  run's newest checkpoint and the analysis' `settings`, e.g. episodes); up to date when
+  `data_path` already holds an analysis of that same source, so the rollouts need not run
+  again (a complete run's checkpoint never changes)."""
+  saved = latest_checkpoint(run_directory)
+  source = {"checkpoint": os.path.basename(saved.path) if saved else None, **settings}
+  try:
+    with open(data_path) as f:
+      return source, json.load(f).get("source") == source
+  except (OSError, ValueError, AttributeError):
+    return source, False
+
+
 def runner_of(saved) -> str:
   """'local' or 'distributed' from a checkpoint (`latest_checkpoint`), '?' without one."""
   return saved.meta.get("runner", "?") if saved else "?"

@@ -198,13 +198,16 @@ class Disturbances(_OnHeadRuns):
   def collect(self, spec, run_directory, data_directory, episodes: int):
     import json
     from bangbang_acme.run_dir import atomic_write
+    path = os.path.join(data_directory, self.DATA)
+    source, current = base.analysed(path, run_directory, episodes=episodes)
+    if current:
+      return
     run = runs.load_run(run_directory)
     # The same seeds for every condition: 'none' repeats the baseline exactly.
     returns = {name: [float(t.episode_return) for t in runs.rollout(
         run.make_environment(**changes), runs.policy(run), episodes)]
         for name, changes in self.conditions(spec.task).items()}
-    atomic_write(os.path.join(data_directory, self.DATA),
-                 json.dumps({"episodes": episodes, "returns": returns}))
+    atomic_write(path, json.dumps({"episodes": episodes, "returns": returns, "source": source}))
 
   def report(self, out_dir):
     self.draw(out_dir)

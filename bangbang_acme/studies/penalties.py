@@ -89,8 +89,12 @@ class Penalties(learning_curves._CurveStudy):
 
   def collect(self, spec, run_directory, data_directory, episodes: int):
     from bangbang_acme.run_dir import atomic_write
+    path = os.path.join(data_directory, DATA)
+    source, current = base.analysed(path, run_directory, episodes=episodes)
+    if current:
+      return
     run = runs.load_run(run_directory)
-    transfer, entry = {}, {"episodes": episodes}
+    transfer, entry = {}, {"episodes": episodes, "source": source}
     for condition, changes in behaviour.conditions(spec.task).items():
       penalised, nominal, trajectories = nominal_returns(run, changes, episodes)
       transfer[condition] = nominal
@@ -101,7 +105,7 @@ class Penalties(learning_curves._CurveStudy):
                      mean_actions=np.round(trajectories[0].actions[:MEAN_ACTION_STEPS],
                                            4).tolist())
     entry["transfer"] = transfer
-    atomic_write(os.path.join(data_directory, DATA), json.dumps(entry))
+    atomic_write(path, json.dumps(entry))
 
   def report(self, out_dir):
     self.draw(out_dir)
