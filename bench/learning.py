@@ -198,6 +198,15 @@ def print_report(rows: list, results: list, thresholds: list, steady: float = 70
     print(f"| {head} | {len(mine)} | " + " | ".join(cells) + " |")
 
 
+def peer_style(head: str):
+  """(style, line style): the project's one palette (bangbang_acme/studies/base.py) by head; a
+  peer's run (`sb3_<algo>_<head>`, bench/peer_sb3.py) takes its head's colour, dashed."""
+  parts = head.split("_", 2)
+  if parts[0] == "sb3" and len(parts) == 3:
+    return head_style(parts[2]), "--"
+  return head_style(head), "-"
+
+
 def plot(results: list, path: str, title: str):
   import matplotlib
   matplotlib.use("Agg")
@@ -212,9 +221,9 @@ def plot(results: list, path: str, title: str):
     n = min(len(r["evaluations"]) for r in runs)
     steps = np.array([e["env_steps"] for e in runs[0]["evaluations"][:n]])
     returns = np.array([[e["return"] for e in r["evaluations"][:n]] for r in runs])
-    style = head_style(head)  # the project's one palette (bangbang_acme/studies/base.py)
+    style, dashes = peer_style(head)
     line, = axes[0].plot(steps, returns.mean(0), color=style["color"], marker=style["marker"],
-                         markevery=max(1, len(steps) // 10), markersize=4,
+                         markevery=max(1, len(steps) // 10), markersize=4, linestyle=dashes,
                          label=f"{head} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
     axes[0].fill_between(steps, returns.mean(0) - returns.std(0),
                          returns.mean(0) + returns.std(0), color=line.get_color(), alpha=0.2)
@@ -226,7 +235,7 @@ def plot(results: list, path: str, title: str):
     curves = np.array([np.interp(grid, [e["seconds"] for e in r["evaluations"][:n]],
                                  [e["return"] for e in r["evaluations"][:n]])
                        for r in runs])
-    axes[1].plot(grid, curves.mean(0), color=line.get_color(), label=head)
+    axes[1].plot(grid, curves.mean(0), color=line.get_color(), linestyle=dashes, label=head)
     axes[1].fill_between(grid, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0),
                          color=line.get_color(), alpha=0.2)
   axes[0].set_xlabel("env steps")

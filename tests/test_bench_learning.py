@@ -146,3 +146,12 @@ def test_every_bench_script_imports_and_parses(script):
                         text=True, timeout=120)
   assert done.returncode == 0, done.stderr[-2000:]
   assert "usage:" in done.stdout
+
+
+def test_a_peers_line_takes_its_heads_colour_dashed(monkeypatch):
+  monkeypatch.syspath_prepend(BENCH)
+  import learning
+  from bangbang_acme.studies.base import head_style
+  assert learning.peer_style("sb3_ppo_bang_bang") == (head_style("bang_bang"), "--")
+  assert learning.peer_style("sb3_sac_gaussian") == (head_style("gaussian"), "--")
+  assert learning.peer_style("bang_off_bang") == (head_style("bang_off_bang"), "-")
