@@ -95,17 +95,24 @@ def train(args, head: str, seed: int, run_dir: str):
 
 def result_from_logs(run_dir: str, head: str, seed: int):
   """The result of a run that another command trained (a study's run, or its data copied into
-  a results folder: no bench-result.json), from its evaluator CSV alone; None without one.
-  Its seconds count from its first evaluation, since its start was not recorded."""
+  a results folder: no bench-result.json), from its evaluator CSV; None without one. Its
+  seconds count from its start as provenance.json records it when it ran in one stretch, else
+  (resumed: the clock would count the pause) from its first evaluation."""
+  import datetime
   evaluator = runs.read_log(run_dir, "evaluator")
   if not evaluator or not len(evaluator.get("env_steps", ())):
     return None
   times = evaluator["time"]
-  evaluations = [{"env_steps": int(steps), "seconds": float(when - times[0]),
+  stretches = runs.read_provenance(run_dir)
+  start = float(times[0])
+  if len(stretches) == 1 and stretches[0].get("time"):
+    start = datetime.datetime.strptime(stretches[0]["time"], "%Y-%m-%dT%H:%M:%SZ").replace(
+        tzinfo=datetime.timezone.utc).timestamp()
+  evaluations = [{"env_steps": int(steps), "seconds": float(when - start),
                   "return": float(ret)}
                  for steps, when, ret in zip(evaluator["env_steps"], times,
                                              evaluator["return_mean"])]
-  wall = max(float(times[-1] - times[0]), 1e-9)
+  wall = max(float(times[-1] - start), 1e-9)
   env_steps = evaluations[-1]["env_steps"]
   learner_steps = int(evaluator["learner_steps"][-1]) if "learner_steps" in evaluator else 0
   return {"head": head, "seed": seed, "wall_seconds": wall, "env_steps": env_steps,
@@ -243,9 +250,12 @@ def plot(results: list, path: str, title: str):
   for ax in axes:
     ax.set_ylabel("greedy evaluation return")
     ax.grid(alpha=0.3)
-  axes[0].legend()
+  # Below the panels, never over a curve.
+  handles, labels = axes[0].get_legend_handles_labels()
+  fig.legend(handles, labels, loc="lower center", ncol=min(4, max(1, len(labels))),
+             fontsize=8, frameon=False)
   fig.suptitle(textwrap.fill(title, 130), fontsize=9)
-  fig.tight_layout()
+  fig.tight_layout(rect=(0, 0.08, 1, 1))
   fig.savefig(path, dpi=100)
   plt.close(fig)
 

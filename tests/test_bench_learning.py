@@ -73,6 +73,18 @@ def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
   by_seed = {seed: [(e["env_steps"], e["return"]) for e in rows
                     if e["head"] == "gaussian" and e["seed"] == seed] for seed in ("0", "1")}
   assert by_seed["1"] == by_seed["0"] and len(by_seed["1"]) == 2
+  # Its seconds count from its start where provenance.json records one stretch.
+  import datetime
+  import json
+  first = float(next(csv.DictReader(open(out / "runs" / "gaussian-s1" / "logs" /
+                                         "evaluator.csv")))["time"])
+  started = datetime.datetime.fromtimestamp(int(first) - 30, datetime.timezone.utc)
+  (out / "runs" / "gaussian-s1" / "provenance.json").write_text(json.dumps(
+      [{"time": started.strftime("%Y-%m-%dT%H:%M:%SZ"), "commit": "x"}]))
+  subprocess.run(report + ["--out", str(out)], check=True, capture_output=True, timeout=120)
+  seconds = [float(e["seconds"]) for e in csv.DictReader(open(out / "evaluations.csv"))
+             if e["head"] == "gaussian" and e["seed"] == "1"]
+  assert 30 <= seconds[0] < 31
 
 
 def test_every_ablation_variant_is_a_valid_config_that_differs_from_the_defaults(monkeypatch):
