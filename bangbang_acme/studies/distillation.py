@@ -90,7 +90,8 @@ class Cloning:
           settings_seen.append(student["settings"])
         if files:  # the teacher's own return, once per teacher (each student file has it)
           teacher_returns.append(float(np.mean(student["teacher"])))
-      for head in sorted(students, key=lambda h: (h not in base.HEADS, h)):
+      for head in sorted(students, key=lambda h: (base.HEADS.index(h) if h in base.HEADS
+                                                  else len(base.HEADS), h)):
         group, style = students[head], base.head_style(head)
         steps = [r["labelled_steps"] for r in group[0]["rows"]]
         returns = np.asarray([[r["return_mean"] for r in s["rows"]] for s in group])
