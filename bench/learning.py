@@ -74,20 +74,7 @@ def train(args, head: str, seed: int, run_dir: str):
   wall = time.time() - start
   if code != 0:
     raise SystemExit(f"the run {run_dir} failed (exit {code}); see {run_dir}.log")
-  evaluator = runs.read_log(run_dir, "evaluator")
-  evaluations = [{"env_steps": int(steps), "seconds": float(when) - start, "return": float(ret)}
-                 for steps, when, ret in zip(evaluator.get("env_steps", ()),
-                                             evaluator.get("time", ()),
-                                             evaluator.get("return_mean", ()))]
-  # With --set eval_sampled_episodes=N: the sampled policy's return beside the greedy one.
-  for e, sampled in zip(evaluations, evaluator.get("sampled_return_mean", ())):
-    e["sampled_return"] = float(sampled)
-  learner = runs.read_log(run_dir, "learner")
-  learner_steps = int(learner["learner_steps"][-1]) if learner else 0
-  env_steps = max([e["env_steps"] for e in evaluations], default=0)
-  result = {"head": head, "seed": seed, "wall_seconds": wall, "env_steps": env_steps,
-            "learner_steps": learner_steps, "sgd_steps_per_second": learner_steps / wall,
-            "env_steps_per_second": env_steps / wall, "evaluations": evaluations}
+  result = result_of(run_dir, head, seed, start, wall)
   with open(result_path, "w") as f:
     json.dump(result, f)
   return result
@@ -108,13 +95,24 @@ def result_from_logs(run_dir: str, head: str, seed: int):
   if len(stretches) == 1 and stretches[0].get("time"):
     start = datetime.datetime.strptime(stretches[0]["time"], "%Y-%m-%dT%H:%M:%SZ").replace(
         tzinfo=datetime.timezone.utc).timestamp()
-  evaluations = [{"env_steps": int(steps), "seconds": float(when - start),
-                  "return": float(ret)}
-                 for steps, when, ret in zip(evaluator["env_steps"], times,
-                                             evaluator["return_mean"])]
-  wall = max(float(times[-1] - start), 1e-9)
-  env_steps = evaluations[-1]["env_steps"]
-  learner_steps = int(evaluator["learner_steps"][-1]) if "learner_steps" in evaluator else 0
+  return result_of(run_dir, head, seed, start, max(float(times[-1] - start), 1e-9))
+
+
+def result_of(run_dir: str, head: str, seed: int, start: float, wall: float) -> dict:
+  """A run's result from its logs: each evaluation's env steps, seconds since `start` and
+  return; learner steps from its learner CSV, else its evaluator's column (a study folder
+  keeps no learner CSV)."""
+  evaluator = runs.read_log(run_dir, "evaluator")
+  evaluations = [{"env_steps": int(steps), "seconds": float(when) - start, "return": float(ret)}
+                 for steps, when, ret in zip(evaluator.get("env_steps", ()),
+                                             evaluator.get("time", ()),
+                                             evaluator.get("return_mean", ()))]
+  # With --set eval_sampled_episodes=N: the sampled policy's return beside the greedy one.
+  for e, sampled in zip(evaluations, evaluator.get("sampled_return_mean", ())):
+    e["sampled_return"] = float(sampled)
+  steps_log = runs.read_log(run_dir, "learner") or evaluator
+  learner_steps = int(steps_log["learner_steps"][-1]) if "learner_steps" in steps_log else 0
+  env_steps = max([e["env_steps"] for e in evaluations], default=0)
   return {"head": head, "seed": seed, "wall_seconds": wall, "env_steps": env_steps,
           "learner_steps": learner_steps, "sgd_steps_per_second": learner_steps / wall,
           "env_steps_per_second": env_steps / wall, "evaluations": evaluations}

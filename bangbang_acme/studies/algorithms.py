@@ -83,9 +83,8 @@ class Algorithms(learning_curves._CurveStudy):
     for agent, task, groups in panels:
       ax = axes[agents.index(agent), tasks.index(task)]
       used.add(ax)
-      heads = sorted(groups, key=lambda h: (h not in base.HEADS, base.HEADS.index(h)
-                                            if h in base.HEADS else 0, h))
-      directories = {h: [base.data_dir(out_dir, s) for s in groups[h]] for h in heads}
+      directories = {h: [base.data_dir(out_dir, s) for s in groups[h]]
+                     for h in base.head_order(groups)}
       learning_curves.plot_curves(ax, directories, f"{self.AGENT_LABELS[agent]}: {task}")
       # Below the panel, never over a curve (each panel counts its own seeds).
       ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.24), ncol=2,

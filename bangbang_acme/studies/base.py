@@ -31,6 +31,11 @@ HEAD_COLORS = {"gaussian": "tab:blue", "bang_bang": "tab:red", "bang_off_bang": 
 HEAD_MARKERS = {"gaussian": "o", "bang_bang": "s", "bang_off_bang": "^"}
 
 
+def head_order(heads) -> list:
+  """`heads` in the project's order (HEADS), any others (categorical:K) after them by name."""
+  return sorted(heads, key=lambda h: (HEADS.index(h) if h in HEADS else len(HEADS), h))
+
+
 def head_style(head: str) -> dict:
   """{"color", "marker", "label"} of a head (categorical:K heads share purple and a diamond)."""
   return {"color": HEAD_COLORS.get(head, "tab:purple"), "marker": HEAD_MARKERS.get(head, "D"),
@@ -276,30 +281,6 @@ def pyplot():
   return plt
 
 
-def runners_of(specs_and_budgets, options: Options) -> str:
-  """How the runs were trained, from their checkpoints (a study may reuse runs that another
-  invocation, with another --runner, trained): e.g. 'distributed runner (2 actors)'."""
-  found = {runner_of(latest_checkpoint(run_dir(options, spec)))
-           for spec, _ in specs_and_budgets} - {"?"}
-  return " and ".join(f"{r} runner" for r in sorted(found)) or "no runs yet"
-
-
-def budgets_text(task_budgets) -> str:
-  """'cartpole:swingup 200,000 env steps, ...' from (task, budget) pairs."""
-  return ", ".join(f"{t} {b:,} env steps" for t, b in sorted(set(task_budgets)))
-
-
-def provenance_line(budgets: str, seeds, trained: str, smoke: bool) -> str:
-  """The line above a study's table: its budgets, seeds, and how and where it trained."""
-  return (f"Budgets: {budgets}; seeds {', '.join(map(str, sorted(set(seeds))))}; {trained}"
-          + ("; SMOKE (tiny networks, not results)" if smoke else "") + ".\n")
-
-
-def budget_line(specs_and_budgets, options: Options) -> str:
-  return provenance_line(budgets_text((s.task, b) for s, b in specs_and_budgets),
-                         [s.seed for s, _ in specs_and_budgets],
-                         f"trained with the {runners_of(specs_and_budgets, options)}",
-                         options.smoke)
 
 
 # ----------------------------------------------------------------------------- committed data
@@ -399,13 +380,14 @@ def manifest_line(manifest: dict, budgets: str | None = None) -> str:
   """The budgets (per task unless given), seeds, runners and commits of a study's runs, for
   its table."""
   entries = manifest["runs"]
+  budgets = budgets or ", ".join(f"{t} {b:,} env steps" for t, b in sorted(
+      {(e["task"], e["budget"]) for e in entries}))
+  seeds = sorted({e["seed"] for e in entries})
   runners = sorted({e["runner"] for e in entries})
   commits = sorted({c[:10] if c != "unknown" else c for e in entries for c in e["commits"]})
-  return provenance_line(
-      budgets or budgets_text((e["task"], e["budget"]) for e in entries),
-      [e["seed"] for e in entries],
-      f"{' and '.join(runners)} runner; trained at commit(s) {', '.join(commits) or 'unknown'}",
-      bool(manifest.get("smoke")))
+  return (f"Budgets: {budgets}; seeds {', '.join(map(str, seeds))}; {' and '.join(runners)} "
+          f"runner; trained at commit(s) {', '.join(commits) or 'unknown'}"
+          + ("; SMOKE (tiny networks, not results)" if manifest.get("smoke") else "") + ".\n")
 
 
 def stamp_smoke(figure, manifest: dict):

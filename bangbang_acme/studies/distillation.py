@@ -42,21 +42,24 @@ class Cloning:
   def collect(self, options, spec, run_directory, data_directory, log):
     """Each student of the teacher at `run_directory`, unless the folder has it already."""
     from bangbang_acme import builder
-    for head in options.pick("heads", STUDENTS):
+    missing = [head for head in options.pick("heads", STUDENTS)
+               if not os.path.exists(os.path.join(data_directory, self.student_file(head)))]
+    if not missing:
+      return
+    # The teacher and its own return once for all its students (the same seeds each time).
+    teacher = runs.load_run(run_directory)
+    environment = teacher.make_environment()
+    episodes = options.episodes or (1 if options.smoke else 5)
+    teacher_returns = [t.episode_return for t in
+                       runs.rollout(environment, runs.policy(teacher), episodes)]
+    for head in missing:
       path = os.path.join(data_directory, self.student_file(head))
-      if os.path.exists(path):
-        continue
-      teacher = runs.load_run(run_directory)
       config = dataclasses.replace(teacher.config, policy=head)
-      environment = teacher.make_environment()
       networks = builder.make_networks(config, environment)
       log(f"  cloning {spec.key} into a {head} student")
       rows = cloning.clone(runs.policy(teacher), networks,
                            lambda offset: teacher.make_environment(seed_offset=offset),
                            settings(options), seed=spec.seed, log=log)
-      episodes = options.episodes or (1 if options.smoke else 5)
-      teacher_returns = [t.episode_return for t in
-                         runs.rollout(environment, runs.policy(teacher), episodes)]
       atomic_write(path, json.dumps({"head": head, "rows": rows, "teacher": teacher_returns,
                                      "settings": dataclasses.asdict(settings(options))}))
 
@@ -90,8 +93,7 @@ class Cloning:
           settings_seen.append(student["settings"])
         if files:  # the teacher's own return, once per teacher (each student file has it)
           teacher_returns.append(float(np.mean(student["teacher"])))
-      for head in sorted(students, key=lambda h: (base.HEADS.index(h) if h in base.HEADS
-                                                  else len(base.HEADS), h)):
+      for head in base.head_order(students):
         group, style = students[head], base.head_style(head)
         steps = [r["labelled_steps"] for r in group[0]["rows"]]
         returns = np.asarray([[r["return_mean"] for r in s["rows"]] for s in group])
