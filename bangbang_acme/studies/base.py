@@ -298,6 +298,16 @@ def data_dir(out_dir: str, spec: RunSpec) -> str:
   return os.path.join(out_dir, "runs", spec.key)
 
 
+def read_run_data(out_dir: str, spec: RunSpec, name: str) -> dict:
+  """A study's per-run file `name` (JSON) from its folder; a clear error if it is not there."""
+  path = os.path.join(data_dir(out_dir, spec), name)
+  if not os.path.exists(path):
+    raise ValueError(f"{path} is missing (a folder written before the study kept it, or its "
+                     "analysis did not finish): run the study without --report to remake it")
+  with open(path) as f:
+    return json.load(f)
+
+
 def latest_checkpoint(directory: str):
   """The run's newest good checkpoint, or None (none yet, or none that loads)."""
   from bangbang_acme import checkpoint

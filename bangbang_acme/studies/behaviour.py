@@ -87,7 +87,6 @@ class Histograms(_OnHeadRuns):
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    import json
     specs, manifest = base.read_manifest(out_dir)
     plt = base.pyplot()
     tasks = list(dict.fromkeys(s.task for s, _ in specs))
@@ -101,8 +100,7 @@ class Histograms(_OnHeadRuns):
         counts, fractions, seeds = np.zeros(BINS, np.int64), [], []
         for spec, _ in specs:
           if spec.task == task and spec.head == head:
-            with open(os.path.join(base.data_dir(out_dir, spec), "histogram.json")) as f:
-              entry = json.load(f)
+            entry = base.read_run_data(out_dir, spec, "histogram.json")
             counts += np.asarray(entry["counts"], np.int64)
             fractions.append(entry["saturated"])
             seeds.append(spec.seed)
@@ -213,7 +211,6 @@ class Disturbances(_OnHeadRuns):
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    import json
     specs, manifest = base.read_manifest(out_dir)
     plt = base.pyplot()
     results, rows, episodes = {}, [], set()
@@ -228,8 +225,7 @@ class Disturbances(_OnHeadRuns):
         for spec, _ in specs:
           if spec.task != task or spec.head != head:
             continue
-          with open(os.path.join(base.data_dir(out_dir, spec), self.DATA)) as f:
-            entry = json.load(f)
+          entry = base.read_run_data(out_dir, spec, self.DATA)
           returns, baseline = entry["returns"], float(np.mean(entry["returns"]["none"]))
           episodes.add(entry["episodes"])
           results[spec.key] = {"returns": returns, "baseline": baseline}

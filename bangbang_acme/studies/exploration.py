@@ -107,16 +107,10 @@ class Pointmass:
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    import json
     specs, manifest = base.read_manifest(out_dir)
     visits = {}
     for spec, _ in specs:
-      path = os.path.join(base.data_dir(out_dir, spec), VISITS_FILE)
-      if not os.path.exists(path):
-        raise ValueError(f"{path} is missing (a pointmass folder from before the study kept "
-                         "its data): run the study without --report to remake it")
-      with open(path) as f:
-        entry = json.load(f)
+      entry = base.read_run_data(out_dir, spec, VISITS_FILE)
       first = np.asarray(entry["first"], np.float64)
       visits[spec.key] = {**entry, "first": np.where(first < 0, np.inf, first)}
     plt = base.pyplot()

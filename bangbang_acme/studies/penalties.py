@@ -133,8 +133,7 @@ class Penalties(learning_curves._CurveStudy):
         learning_curves.plot_curve(ax_row[0], directories, style, name, line)
         entries = {}
         for spec in group:
-          with open(os.path.join(base.data_dir(out_dir, spec), DATA)) as f:
-            entries[spec.seed] = json.load(f)
+          entries[spec.seed] = base.read_run_data(out_dir, spec, DATA)
           results[spec.key] = entries[spec.seed]
         seeds = sorted(entries)
         penalised = [np.mean(entries[s]["penalised"]) for s in seeds]
