@@ -10,6 +10,7 @@ import sys
 import pytest
 
 
+@pytest.mark.slow  # ~40 s (two training runs and four --report calls); CI runs it (make test-all)
 def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
   out = tmp_path / "bench"
   # The single-process runner, which evaluates the sampled policy too when asked.
