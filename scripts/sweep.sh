@@ -13,7 +13,9 @@
 # commit of each of its stretches (provenance.json). Runs live in $BBA_SWEEP_DIR/runs (default
 # ~/bangbang-sweep), outside the working tree, and so does its own venv ($BBA_SWEEP_DIR/venv, the
 # snapshot installed editable), so that rebuilding this tree's .venv never breaks a running
-# sweep. The studies it runs, in order: $BBA_SWEEP_STUDIES
+# sweep. A run that docs/results/ already holds complete (committed data, e.g. from a machine
+# whose runs folder is gone) is done: not trained again (`bangbang-study --committed`). The
+# studies it runs, in order: $BBA_SWEEP_STUDIES
 # (default "heads sparse"); a run both share (e.g. walker's dense one) trains once.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -27,7 +29,8 @@ mkdir -p "$SWEEP"
 study() {  # study NAME ARGS...: the study command from the snapshot
   local name=$1; shift
   (cd "$SWEEP/src" && PYTHONPATH="$SWEEP/src" "$PY" launch/run_study.py "$name" \
-     --runner distributed --runs_dir "$SWEEP/runs" --out "$SWEEP/studies" "$@")
+     --runner distributed --runs_dir "$SWEEP/runs" --out "$SWEEP/studies" \
+     --committed "$ROOT/docs/results" "$@")
 }
 
 running() { [ -f "$SWEEP/pid" ] && kill -0 "$(cat "$SWEEP/pid")" 2>/dev/null; }
@@ -71,7 +74,7 @@ case "${1:-}" in
     for name in $STUDIES; do
       echo "== $name"
       "$PY" "$SWEEP/src/launch/run_study.py" "$name" --status --runner distributed \
-        --runs_dir "$SWEEP/runs" --out "$SWEEP/studies"
+        --runs_dir "$SWEEP/runs" --out "$SWEEP/studies" --committed "$ROOT/docs/results"
     done ;;
   stop)
     if running; then
@@ -90,7 +93,7 @@ case "${1:-}" in
     bash scripts/setup_env.sh
     for name in $STUDIES histograms disturbances; do
       "$ROOT/.venv/bin/python" launch/run_study.py "$name" --no_train \
-        --runs_dir "$SWEEP/runs" --out "$ROOT/docs/results"
+        --runs_dir "$SWEEP/runs" --out "$ROOT/docs/results" --committed "$ROOT/docs/results"
     done ;;
   *) sed -n '2,/^set -euo/p' "$0" | grep '^#'; exit 2 ;;
 esac

@@ -74,6 +74,48 @@ def test_heads_report_redraws_from_the_folder_alone(out, tmp_path):
     assert f.read() == table
 
 
+def test_committed_runs_are_done_on_a_machine_without_them(out, tmp_path):
+  """A results folder (as docs/results/ is) stands in for runs the runs folder lacks, as on a
+  new machine: nothing trains, the data and per-run analyses come from there; a run whose
+  committed config or budget is not the study's is not taken."""
+  import shutil
+  committed, empty = str(tmp_path / "committed"), str(tmp_path / "runs")
+  study("histograms", *SMOKE, "--out", out)
+  for name in ("heads", "histograms"):
+    shutil.copytree(os.path.join(out, name), os.path.join(committed, name))
+  with open(os.path.join(committed, "histograms", "table.md")) as f:
+    histograms_table = f.read()
+  new = str(tmp_path / "new")
+  for name in ("heads", "histograms"):
+    result = study(name, *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed)
+    assert "training" not in result.stdout, result.stdout
+    assert "3 of 3 runs are complete in" in result.stdout
+    with open(os.path.join(committed, name, "manifest.json")) as f, \
+         open(os.path.join(new, name, "manifest.json")) as g:
+      assert json.load(f) == json.load(g)
+  assert not os.path.exists(empty)
+  with open(os.path.join(new, "histograms", "table.md")) as f:
+    assert f.read() == histograms_table
+  gaussian = base.RunSpec("cartpole:swingup", "gaussian", 0).key
+  assert os.path.exists(os.path.join(new, "histograms", "runs", gaussian, "histogram.json"))
+  status = study("heads", *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed,
+                 "--status")
+  assert "3/3 runs done" in status.stdout and status.stdout.count("done (committed)") == 3
+  # Another budget, or a config that is not the study's: those runs are not done.
+  status = study("heads", *SMOKE, "--num_env_steps", "500", "--out", new, "--runs_dir", empty,
+                 "--committed", committed, "--status")
+  assert "0/3 runs done" in status.stdout
+  path = os.path.join(committed, "heads", "runs", gaussian, "config.json")
+  with open(path) as f:
+    config = json.load(f)
+  config["mpo"]["num_samples"] += 1
+  with open(path, "w") as f:
+    json.dump(config, f)
+  status = study("heads", *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed,
+                 "--status")
+  assert "2/3 runs done" in status.stdout and f"{gaussian:<52} missing" in status.stdout
+
+
 def test_histograms_smoke(out):
   study("histograms", *SMOKE, "--out", out)
   directory, results, table = outputs(out, "histograms")

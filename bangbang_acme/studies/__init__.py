@@ -47,14 +47,19 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
     parse_task(spec.task)
     base.run_config(spec, options, 1)
   start = time.time()
+  committed = base.committed_runs(options, name, specs)
+  if committed:
+    log(f"{len(committed)} of {len(specs)} runs are complete in {options.committed}/{name} "
+        "(committed): they are not trained again")
   if options.no_train:
-    complete = [(s, b) for s, b in specs if runs.is_complete(base.run_dir(options, s), b)]
+    complete = [(s, b) for s, b in specs
+                if s.key in committed or runs.is_complete(base.run_dir(options, s), b)]
     log(f"--no_train: {len(complete)} of {len(specs)} runs are complete")
     if not complete:
       raise ValueError("no run of this study is complete yet; see --status")
     specs = complete
   else:
-    base.train(specs, options, log)
+    base.train(specs, options, log, done=committed)
   log(f"analysing {len(specs)} run(s) into {out_dir}")
   study.analyse(options, specs, out_dir)
   log(f"wrote {out_dir} ({', '.join(sorted(os.listdir(out_dir)))}) in "
@@ -82,6 +87,11 @@ def parse_args(argv=None):
                       "and reads nothing else")
   parser.add_argument("--no_train", action="store_true",
                       help="analyse the runs that are complete, train nothing")
+  parser.add_argument("--committed", metavar="RESULTS",
+                      help="a results folder (e.g. docs/results) whose study folders' complete "
+                      "runs count as done when their config is the one this study trains: not "
+                      "trained again, their data taken from there (a new machine trains only "
+                      "what the committed results lack)")
   parser.add_argument("--seeds", type=int, nargs="+",
                       help="seeds (default: the protocol's per task, configs/protocol.toml)")
   parser.add_argument("--tasks", nargs="+", help="domain:task names (default: the study's)")
@@ -138,13 +148,14 @@ def main(argv=None) -> int:
                          num_actors=args.num_actors, episodes=args.episodes,
                          checkpoint_minutes=args.checkpoint_minutes, ray=args.ray,
                          ray_cpus=args.ray_cpus, ray_retries=args.ray_retries,
-                         agents=args.agents)
+                         agents=args.agents, committed=args.committed)
   from bangbang_acme import checkpoint
   try:
     if args.status:
       if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; studies: {', '.join(STUDIES)}")
-      print(progress.status(options, STUDIES[args.name].runs(options)))
+      specs = STUDIES[args.name].runs(options)
+      print(progress.status(options, specs, base.committed_runs(options, args.name, specs)))
       return 0
     run_study(args.name, options, log=lambda m: print(m, flush=True), report=args.report)
   except base.StudyInterrupted as e:

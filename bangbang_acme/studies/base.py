@@ -88,6 +88,7 @@ class Options:
   ray_cpus: float = 1.0            # CPUs that one run's task asks Ray for
   ray_retries: int = 3             # times Ray runs a task again whose node was lost
   agents: Optional[Sequence[str]] = None  # the algorithms study's agents (None: all of them)
+  committed: Optional[str] = None  # a results folder (docs/results) whose complete runs are done
 
   def pick(self, name: str, default):
     value = getattr(self, name)
@@ -136,14 +137,14 @@ def run_command(options: Options, config: ExperimentConfig, directory: str, resu
   return command + ["--config", spec_file]
 
 
-def train(specs_and_budgets, options: Options, log=print):
-  """Trains every run that is not complete: as tasks on a Ray cluster (`options.ray`), in this
+def train(specs_and_budgets, options: Options, log=print, done=()):
+  """Trains every run that is not complete (nor in `done`, keys): as tasks on a Ray cluster (`options.ray`), in this
   process one after another (single-process runner, --parallel 1), else as child processes,
   --parallel at a time."""
   todo = []
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
-    if runs.is_complete(directory, budget):
+    if spec.key in done or runs.is_complete(directory, budget):
       continue
     todo.append((spec, run_config(spec, options, budget), directory))
   if not todo:
@@ -348,12 +349,63 @@ def env_steps_done(directory: str, saved) -> int:
   return steps
 
 
+def committed_runs(options: Options, name: str, specs_and_budgets) -> dict:
+  """key -> manifest entry of each run that `options.committed`'s folder of study `name`
+  (e.g. docs/results/heads/) holds complete, with the config this study would train it with,
+  and that is not complete in the runs folder. Such a run is done: it is not trained again, and
+  its data (evaluator log, per-run analyses) comes from there. So a new machine, whose runs
+  folder is empty, trains only what the committed results lack; their checkpoints are not
+  committed, so an analysis that the folder does not already hold cannot be made for them."""
+  if not options.committed:
+    return {}
+  folder = os.path.join(options.committed, name)
+  try:
+    _, manifest = read_manifest(folder)
+  except ValueError:
+    return {}
+  if manifest.get("smoke") != bool(options.smoke):
+    return {}
+  entries = {e["key"]: e for e in manifest["runs"]}
+  found = {}
+  for spec, budget in specs_and_budgets:
+    entry = entries.get(spec.key)
+    if (entry is None or int(entry["budget"]) != budget or int(entry["env_steps"]) < budget
+        or runs.is_complete(run_dir(options, spec), budget)):
+      continue
+    try:
+      saved = runs.read_config(data_dir(folder, spec))
+    except (FileNotFoundError, ValueError):
+      continue
+    if saved == run_config(spec, options, budget):
+      found[spec.key] = dict(entry, folder=folder)
+  return found
+
+
+def _copy_tree(source: str, target: str):
+  """Every file under `source` to the same place under `target`, each written atomically."""
+  for parent, _, names in os.walk(source):
+    for name in names:
+      path = os.path.join(parent, name)
+      with open(path, "rb") as f:
+        atomic_write(os.path.join(target, os.path.relpath(path, source)), f.read(), mode="wb")
+
+
 def export(options: Options, specs_and_budgets, out_dir: str, collect=None, log=print):
   """Copies each run's small files into `out_dir/runs/<key>/` and writes the manifest.
-  `collect(spec, run_directory, data_directory)` adds a study's own per-run files."""
+  `collect(spec, run_directory, data_directory)` adds a study's own per-run files. A run that
+  is done in the committed results (`committed_runs`) keeps its data and entry from there."""
   entries = []
+  committed = committed_runs(options, os.path.basename(os.path.normpath(out_dir)),
+                             specs_and_budgets)
   for spec, budget in specs_and_budgets:
     source, target = run_dir(options, spec), data_dir(out_dir, spec)
+    if spec.key in committed:
+      entry = dict(committed[spec.key])
+      folder = entry.pop("folder")
+      if os.path.realpath(folder) != os.path.realpath(out_dir):
+        _copy_tree(data_dir(folder, spec), target)
+      entries.append(entry)
+      continue
     for name in DATA_FILES:
       path = os.path.join(source, name)
       if os.path.exists(path):
@@ -369,7 +421,9 @@ def export(options: Options, specs_and_budgets, out_dir: str, collect=None, log=
                     "env_steps": env_steps_done(source, saved)})
   atomic_write(os.path.join(out_dir, MANIFEST), json.dumps(
       {"smoke": bool(options.smoke), "runs": entries}, indent=1))
-  log(f"exported {len(entries)} run(s) into {os.path.join(out_dir, 'runs')}")
+  log(f"exported {len(entries)} run(s) into {os.path.join(out_dir, 'runs')}"
+      + (f" ({len(committed)} of them as committed in {options.committed})" if committed
+         else ""))
 
 
 def read_manifest(out_dir: str):

@@ -53,9 +53,10 @@ def env_steps_per_second(directory: str) -> Optional[float]:
   return float(steps[keep].sum()) / seconds if seconds > 0 else None
 
 
-def status(options: Options, specs_and_budgets) -> str:
+def status(options: Options, specs_and_budgets, committed=()) -> str:
   """One line per run (done / partial with its env steps / missing) and an estimate of the
-  time left, from each task's own measured env steps per second."""
+  time left, from each task's own measured env steps per second. `committed`: keys of runs
+  done in the committed results (`base.committed_runs`)."""
   rates, lines, left = {}, [], {}
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
@@ -68,6 +69,8 @@ def status(options: Options, specs_and_budgets) -> str:
     steps = env_steps_done(directory, latest_checkpoint(directory))
     if runs.is_complete(directory, budget):
       state, done = "done", done + 1
+    elif spec.key in committed:
+      state, done = "done (committed)", done + 1
     elif os.path.exists(os.path.join(directory, "config.json")):
       state = f"partial {steps:,}/{budget:,} env steps"
     else:
