@@ -93,6 +93,13 @@ def test_committed_runs_are_done_on_a_machine_without_them(out, tmp_path):
     with open(os.path.join(committed, name, "manifest.json")) as f, \
          open(os.path.join(new, name, "manifest.json")) as g:
       assert json.load(f) == json.load(g)
+  # An export into the committed folder itself (scripts/sweep.sh export) keeps its runs.
+  result = study("heads", *SMOKE, "--no_train", "--out", committed, "--runs_dir", empty,
+                 "--committed", committed)
+  assert "--no_train: 3 of 3 runs are complete" in result.stdout
+  with open(os.path.join(committed, "heads", "manifest.json")) as f, \
+       open(os.path.join(new, "heads", "manifest.json")) as g:
+    assert json.load(f) == json.load(g)
   assert not os.path.exists(empty)
   with open(os.path.join(new, "histograms", "table.md")) as f:
     assert f.read() == histograms_table

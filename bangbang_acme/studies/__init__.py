@@ -19,7 +19,8 @@ import time
 
 from bangbang_acme import cli, heads, runs
 from bangbang_acme.studies import (algorithms, base, behaviour, distillation, exploration,
-                                   learning_curves, optimal_control, penalties, progress)
+                                   folder, learning_curves, optimal_control, penalties,
+                                   progress)
 
 
 STUDIES = {study.name: study for study in (
@@ -47,7 +48,7 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
     parse_task(spec.task)
     base.run_config(spec, options, 1)
   start = time.time()
-  committed = base.committed_runs(options, name, specs)
+  committed = folder.committed_runs(options, name, specs)
   if committed:
     log(f"{len(committed)} of {len(specs)} runs are complete in {options.committed}/{name} "
         "(committed): they are not trained again")
@@ -155,7 +156,7 @@ def main(argv=None) -> int:
       if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; studies: {', '.join(STUDIES)}")
       specs = STUDIES[args.name].runs(options)
-      print(progress.status(options, specs, base.committed_runs(options, args.name, specs)))
+      print(progress.status(options, specs, folder.committed_runs(options, args.name, specs)))
       return 0
     run_study(args.name, options, log=lambda m: print(m, flush=True), report=args.report)
   except base.StudyInterrupted as e:

@@ -1,7 +1,7 @@
 """The `algorithms` study: the paper's first claim, bang-bang within each algorithm."""
 from __future__ import annotations
 
-from bangbang_acme.studies import base, learning_curves, protocol
+from bangbang_acme.studies import base, folder, learning_curves, protocol
 
 
 class Algorithms(learning_curves._CurveStudy):
@@ -72,7 +72,7 @@ class Algorithms(learning_curves._CurveStudy):
     head, so that each row has its own budget on its x-axis (PPO's is several times the
     others') and the comparison the claim is about, the heads within one algorithm, shares a
     panel."""
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
     panels = self.panels(specs)
     agents = list(dict.fromkeys(agent for agent, _, _ in panels))
@@ -83,7 +83,7 @@ class Algorithms(learning_curves._CurveStudy):
     for agent, task, groups in panels:
       ax = axes[agents.index(agent), tasks.index(task)]
       used.add(ax)
-      directories = {h: [base.data_dir(out_dir, s) for s in groups[h]]
+      directories = {h: [folder.data_dir(out_dir, s) for s in groups[h]]
                      for h in base.head_order(groups)}
       learning_curves.plot_curves(ax, directories, f"{self.AGENT_LABELS[agent]}: {task}")
       # Below the panel, never over a curve (each panel counts its own seeds).
@@ -101,13 +101,13 @@ class Algorithms(learning_curves._CurveStudy):
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""),
                     fontsize=10 if len(tasks) == 1 else 12)
     figure.tight_layout()
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     rows.sort(key=lambda row: tasks.index(row[0]))
     table = base.markdown_table(
         ["task", "algorithm", "head", "seeds", "final return (last 10 % of evaluations)",
          "best evaluation", "env steps (fewest)"], rows)
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest, self.budgets(specs)))
+                       folder.manifest_line(manifest, self.budgets(specs)))
 
   def budgets(self, specs) -> str:
     """Per task and algorithm (the manifest's per task would list one task twice)."""

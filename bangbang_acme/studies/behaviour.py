@@ -8,7 +8,7 @@ import numpy as np
 
 from bangbang_acme import runs
 from bangbang_acme.environments import PAPER_ACTION_REPEAT, PAPER_DISTURBANCES
-from bangbang_acme.studies import base, learning_curves
+from bangbang_acme.studies import base, folder, learning_curves
 from bangbang_acme.studies.base import RunSpec
 
 BINS = 11                  # per action dimension over [-1, 1] (the paper's figure)
@@ -70,7 +70,7 @@ class Histograms(_OnHeadRuns):
     return learning_curves.PROTOCOL.machine_tasks()
 
   def analyse(self, options, specs, out_dir):
-    base.export(options, specs, out_dir, collect=self.collect)
+    folder.export(options, specs, out_dir, collect=self.collect)
     self.draw(out_dir)
 
   def collect(self, spec, run_directory, data_directory):
@@ -87,7 +87,7 @@ class Histograms(_OnHeadRuns):
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
     tasks = list(dict.fromkeys(s.task for s, _ in specs))
     heads = list(dict.fromkeys(s.head for s, _ in specs))
@@ -100,7 +100,7 @@ class Histograms(_OnHeadRuns):
         counts, fractions, seeds = np.zeros(BINS, np.int64), [], []
         for spec, _ in specs:
           if spec.task == task and spec.head == head:
-            entry = base.read_run_data(out_dir, spec, "histogram.json")
+            entry = folder.read_run_data(out_dir, spec, "histogram.json")
             counts += np.asarray(entry["counts"], np.int64)
             fractions.append(entry["saturated"])
             seeds.append(spec.seed)
@@ -131,7 +131,7 @@ class Histograms(_OnHeadRuns):
                     "dimension, seeds and dimensions pooled"
                     + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     table = base.markdown_table(
         ["task", "head", "seeds", "share within 0.1 of a bound", "at the bounds?",
          f"counts ({BINS} bins over [-1, 1], seeds and dims pooled)"], rows)
@@ -139,7 +139,7 @@ class Histograms(_OnHeadRuns):
                 "action components within 0.1 of a bound; the paper finds this on finger, "
                 "walker and quadruped and not on cartpole:swingup.\n")
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest) + preamble)
+                       folder.manifest_line(manifest) + preamble)
 
 
 def conditions(task: str) -> dict:
@@ -189,7 +189,7 @@ class Disturbances(_OnHeadRuns):
   def analyse(self, options, specs, out_dir):
     episodes = {task: transfer_episodes(options, specs, task)
                 for task in {spec.task for spec, _ in specs}}
-    base.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
+    folder.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
         spec, source, target, episodes[spec.task]))
     self.draw(out_dir)
 
@@ -197,7 +197,7 @@ class Disturbances(_OnHeadRuns):
     import json
     from bangbang_acme.run_dir import atomic_write
     path = os.path.join(data_directory, self.DATA)
-    source, current = base.analysed(path, run_directory, episodes=episodes)
+    source, current = folder.analysed(path, run_directory, episodes=episodes)
     if current:
       return
     run = runs.load_run(run_directory)
@@ -211,7 +211,7 @@ class Disturbances(_OnHeadRuns):
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
     results, rows, episodes = {}, [], set()
     tasks = list(dict.fromkeys(s.task for s, _ in specs))
@@ -225,7 +225,7 @@ class Disturbances(_OnHeadRuns):
         for spec, _ in specs:
           if spec.task != task or spec.head != head:
             continue
-          entry = base.read_run_data(out_dir, spec, self.DATA)
+          entry = folder.read_run_data(out_dir, spec, self.DATA)
           returns, baseline = entry["returns"], float(np.mean(entry["returns"]["none"]))
           episodes.add(entry["episodes"])
           results[spec.key] = {"returns": returns, "baseline": baseline}
@@ -253,13 +253,13 @@ class Disturbances(_OnHeadRuns):
     figure.suptitle(f"{self.doc} ({per_seed} greedy episodes per seed and condition)"
                     + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     columns = list(dict.fromkeys(n for task in tasks for n in self.conditions(task)))
     table = base.markdown_table(["task", "head", "seeds"] + columns, [
         [task, head, seeds] + [cells.get(n, "–") for n in columns]
         for task, head, seeds, cells in rows])
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest) +
+                       folder.manifest_line(manifest) +
                        f"{per_seed} greedy episodes per seed and condition (the paper's "
                        f"{TRAJECTORIES} trajectories per estimate over the seeds); the same "
                        "environment seeds for every condition.\n")

@@ -10,7 +10,7 @@ import numpy as np
 
 from bangbang_acme import cloning, runs
 from bangbang_acme.run_dir import atomic_write
-from bangbang_acme.studies import base, learning_curves
+from bangbang_acme.studies import base, folder, learning_curves
 from bangbang_acme.studies.base import RunSpec
 
 STUDENTS = ("gaussian", "bang_bang")
@@ -64,7 +64,7 @@ class Cloning:
                                      "settings": dataclasses.asdict(settings(options))}))
 
   def analyse(self, options, specs, out_dir, log=print):
-    base.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
+    folder.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
         options, spec, source, target, log))
     self.draw(out_dir)
 
@@ -72,7 +72,7 @@ class Cloning:
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
     tasks = list(dict.fromkeys(s.task for s, _ in specs))
     figure, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.9), squeeze=False)
@@ -82,7 +82,7 @@ class Cloning:
       for spec, _ in specs:
         if spec.task != task:
           continue
-        directory = base.data_dir(out_dir, spec)
+        directory = folder.data_dir(out_dir, spec)
         files = [n for n in sorted(os.listdir(directory))
                  if n.startswith("student-") and n.endswith(".json")]
         for name in files:
@@ -114,12 +114,12 @@ class Cloning:
                 frameon=False)  # below the panel, never over a curve
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     table = base.markdown_table(["task", "student", "teachers", "final student return",
                                  "teacher return (mean per teacher)"], rows)
     distinct = [json.loads(t) for t in dict.fromkeys(json.dumps(s, sort_keys=True)
                                                      for s in settings_seen)]
-    preamble = (base.manifest_line(manifest) + "Teachers: the Gaussian runs listed. DAgger "
+    preamble = (folder.manifest_line(manifest) + "Teachers: the Gaussian runs listed. DAgger "
                 f"settings: {'; '.join(map(str, distinct))}; one student per teacher, "
                 "seeded like it.\n")
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results, preamble)

@@ -17,7 +17,7 @@ import numpy as np
 
 from bangbang_acme import runs
 from bangbang_acme.environments import pointmass
-from bangbang_acme.studies import base, learning_curves
+from bangbang_acme.studies import base, folder, learning_curves
 from bangbang_acme.studies.base import RunSpec
 
 TASKS = ("pointmass:explore", "pointmass:circles")
@@ -100,17 +100,17 @@ class Pointmass:
         entry["circle_shares"] = circle_shares(late)
       atomic_write(os.path.join(data_directory, VISITS_FILE), json.dumps(entry))
 
-    base.export(options, specs, out_dir, collect=collect)
+    folder.export(options, specs, out_dir, collect=collect)
     self.draw(out_dir)
 
   def report(self, out_dir):
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     visits = {}
     for spec, _ in specs:
-      entry = base.read_run_data(out_dir, spec, VISITS_FILE)
+      entry = folder.read_run_data(out_dir, spec, VISITS_FILE)
       first = np.asarray(entry["first"], np.float64)
       visits[spec.key] = {**entry, "first": np.where(first < 0, np.inf, first)}
     plt = base.pyplot()
@@ -143,7 +143,7 @@ class Pointmass:
             shares = np.mean([m["circle_shares"] for m in merged], 0).tolist()
           else:
             density, shares = sum(np.asarray(m["counts"], np.float64) for m in merged), []
-          directories = [base.data_dir(out_dir, s) for s, _ in group]
+          directories = [folder.data_dir(out_dir, s) for s, _ in group]
           returns[head] = directories
           finals = learning_curves.final_returns(directories)
           results[f"{task}/{penalty}/{head}"] = {
@@ -191,7 +191,7 @@ class Pointmass:
       figure.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), fontsize=8,
                     frameon=False)
       figure.tight_layout(rect=(0, 0.05, 1, 1))
-      base.stamp_smoke(figure, manifest)
+      folder.stamp_smoke(figure, manifest)
       figures[f"{self.name}-{task.split(':')[1]}"] = figure
     circles_line = ", ".join(f"({x:g}, {y:g}) r {r:g}: {v:g}" for x, y, r, v in pointmass.CIRCLES)
     table = base.markdown_table(
@@ -199,7 +199,7 @@ class Pointmass:
          "final greedy return (last 10 % of evaluations)",
          f"share of the last {LAST:.0%} in each circle"], rows)
     base.write_outputs(out_dir, self.name, figures, table, results,
-                       base.manifest_line(manifest) +
+                       folder.manifest_line(manifest) +
                        f"Coverage: share of a {pointmass.GRID} x {pointmass.GRID} grid over the "
                        f"arena entered by the training actors. Circles (centre, radius: reward "
                        f"per step): {circles_line}. Heat maps pool the seeds of a cell.\n")

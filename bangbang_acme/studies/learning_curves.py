@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bangbang_acme import runs
-from bangbang_acme.studies import base, protocol
+from bangbang_acme.studies import base, folder, protocol
 from bangbang_acme.studies.base import RunSpec
 
 PROTOCOL = protocol.load()
@@ -113,7 +113,7 @@ class _CurveStudy:
     return seeds(options, task)
 
   def analyse(self, options, specs, out_dir):
-    base.export(options, specs, out_dir)
+    folder.export(options, specs, out_dir)
     self.draw(out_dir)
 
   def panels(self, specs) -> list:
@@ -139,7 +139,7 @@ class _CurveStudy:
 
   def draw(self, out_dir):
     """The figure, table.md and results.json from `out_dir` (its manifest and run data)."""
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
     panels = self.panels(specs)
     columns = min(len(panels), 3)
@@ -148,7 +148,7 @@ class _CurveStudy:
                                 squeeze=False)
     rows, results = [], {}
     for ax, (label, groups) in zip(axes.flat, panels):
-      directories = {h: [base.data_dir(out_dir, s) for s in group] for h, group in groups.items()}
+      directories = {h: [folder.data_dir(out_dir, s) for s in group] for h, group in groups.items()}
       plot_curves(ax, directories, label)
       # Below the panel, never over a curve (each panel counts its own seeds).
       ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3,
@@ -163,12 +163,12 @@ class _CurveStudy:
       ax.axis("off")
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     table = base.markdown_table(
         ["panel", "head", "seeds", "final return (last 10 % of evaluations)",
          "best evaluation", "env steps (fewest)"], rows) + self.notes(results)
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest) + self.preamble(specs))
+                       folder.manifest_line(manifest) + self.preamble(specs))
 
   def preamble(self, specs) -> str:
     return ""

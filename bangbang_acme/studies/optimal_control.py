@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from bangbang_acme import pendulum, runs
-from bangbang_acme.studies import base, learning_curves
+from bangbang_acme.studies import base, folder, learning_curves
 from bangbang_acme.studies.base import HEAD_LABELS, RunSpec
 
 COST_SCALE = 0.5
@@ -115,7 +115,7 @@ class Pendulum:
         entry["map"] = np.round(actions * self.MAP_SCALE).astype(int).tolist()
       atomic_write(os.path.join(data_directory, "policy_map.json"), json.dumps(entry))
 
-    base.export(options, specs, out_dir, collect=collect)
+    folder.export(options, specs, out_dir, collect=collect)
     solutions = {"dynamics": vars(dynamics), "tolerance": tolerance, "episodes": episodes,
                  "thetas": grid.thetas.tolist(), "omegas": grid.omegas.tolist(),
                  "num_actions": len(grid.actions), "map_scale": self.MAP_SCALE}
@@ -137,7 +137,7 @@ class Pendulum:
 
   def draw(self, out_dir):
     import json
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     path = os.path.join(out_dir, "value_iteration.json")
     if not os.path.exists(path):
       raise ValueError(f"{out_dir} holds no value_iteration.json (a pendulum folder from before "
@@ -146,7 +146,7 @@ class Pendulum:
       solutions = json.load(f)
     maps_of = {}
     for spec, _ in specs:
-      with open(os.path.join(base.data_dir(out_dir, spec), "policy_map.json")) as f:
+      with open(os.path.join(folder.data_dir(out_dir, spec), "policy_map.json")) as f:
         maps_of[spec.key] = json.load(f)
     plt = base.pyplot()
     heads = list(dict.fromkeys(s.head for s, _ in specs))
@@ -163,7 +163,7 @@ class Pendulum:
       for head, group in groups.items():
         first = min(group, key=lambda s: s.seed)
         maps[head] = np.asarray(maps_of[first.key]["map"]) / scale
-      directories = {h: [base.data_dir(out_dir, s) for s in g] for h, g in groups.items()}
+      directories = {h: [folder.data_dir(out_dir, s) for s in g] for h, g in groups.items()}
       results[cost] = {
           "residual": vi["residual"], "iterations": vi["iterations"], "vi_return": vi["returns"],
           "shares": {"VI": vi["shares"], **{h: maps_of[min(g, key=lambda s: s.seed).key]["shares"]
@@ -196,11 +196,11 @@ class Pendulum:
                   frameon=False)
     figure.suptitle(self.doc, fontsize=10)
     figure.tight_layout(rect=(0, 0.04, 1, 1))
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     table = base.markdown_table(
         ["cost", "policy", "map at bounds", "map near 0", "map in between", "return"], rows)
     residuals = ", ".join(f"{c}: {solutions[c]['residual']:.1e}" for c in VARIANTS)
-    preamble = (base.manifest_line(manifest) +
+    preamble = (folder.manifest_line(manifest) +
                 f"Dense reward (1 + cos θ)/2 per physics step; action cost scale c = "
                 f"{COST_SCALE}; value iteration on a {len(solutions['thetas'])} x {len(omegas)} "
                 f"(angle x velocity) grid with {solutions['num_actions']} actions, each action "

@@ -19,7 +19,7 @@ import os
 import numpy as np
 
 from bangbang_acme import runs
-from bangbang_acme.studies import base, behaviour, learning_curves
+from bangbang_acme.studies import base, behaviour, folder, learning_curves
 
 MEAN_ACTION_STEPS = 250
 DATA = "penalties.json"
@@ -83,14 +83,14 @@ class Penalties(learning_curves._CurveStudy):
   def analyse(self, options, specs, out_dir):
     tasks = {spec.task for spec, _ in specs}
     episodes = {task: behaviour.transfer_episodes(options, specs, task) for task in tasks}
-    base.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
+    folder.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
         spec, source, target, episodes[spec.task]))
     self.draw(out_dir)
 
   def collect(self, spec, run_directory, data_directory, episodes: int):
     from bangbang_acme.run_dir import atomic_write
     path = os.path.join(data_directory, DATA)
-    source, current = base.analysed(path, run_directory, episodes=episodes)
+    source, current = folder.analysed(path, run_directory, episodes=episodes)
     if current:
       return
     run = runs.load_run(run_directory)
@@ -111,7 +111,7 @@ class Penalties(learning_curves._CurveStudy):
     self.draw(out_dir)
 
   def draw(self, out_dir):
-    specs, manifest = base.read_manifest(out_dir)
+    specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
     rows_of = list(dict.fromkeys((s.task, s.head) for s, _ in specs))
     figure, axes = plt.subplots(len(rows_of), 4, figsize=(19, 3.9 * len(rows_of)),
@@ -129,11 +129,11 @@ class Penalties(learning_curves._CurveStudy):
                  and s.variant == self.variant_of(name)]
         colour, line = PENALTY_STYLES[name]
         style = {"color": colour, "marker": ".", "label": name}
-        directories = [base.data_dir(out_dir, s) for s in group]
+        directories = [folder.data_dir(out_dir, s) for s in group]
         learning_curves.plot_curve(ax_row[0], directories, style, name, line)
         entries = {}
         for spec in group:
-          entries[spec.seed] = base.read_run_data(out_dir, spec, DATA)
+          entries[spec.seed] = folder.read_run_data(out_dir, spec, DATA)
           results[spec.key] = entries[spec.seed]
         seeds = sorted(entries)
         penalised = [np.mean(entries[s]["penalised"]) for s in seeds]
@@ -178,7 +178,7 @@ class Penalties(learning_curves._CurveStudy):
                   frameon=False)
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
-    base.stamp_smoke(figure, manifest)
+    folder.stamp_smoke(figure, manifest)
     episodes = sorted({e["episodes"] for k, e in results.items() if "episodes" in e})
     columns = list(dict.fromkeys(c for task, _ in rows_of
                                  for c in behaviour.conditions(task) if c != "none"))
@@ -188,7 +188,7 @@ class Penalties(learning_curves._CurveStudy):
         + [f"{c} (nominal / undisturbed)" for c in columns],
         [row + [cells.get(c, "–") for c in columns] for row, cells in table_rows])
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
-                       base.manifest_line(manifest) +
+                       folder.manifest_line(manifest) +
                        f"Greedy rollouts: {', '.join(map(str, episodes))} episode(s) per run "
                        "and condition, the same environment seeds for every condition; the "
                        "nominal return adds each episode's penalty back.\n")

@@ -10,7 +10,8 @@ import numpy as np
 
 from bangbang_acme import runs
 from bangbang_acme.experiment import CONFIGS
-from bangbang_acme.studies.base import Options, env_steps_done, latest_checkpoint, run_dir
+from bangbang_acme.studies.base import Options, run_dir
+from bangbang_acme.studies.folder import env_steps_done, latest_checkpoint
 
 PROBES = os.path.join(os.path.dirname(CONFIGS), "docs", "results", "task-cost", "probes.jsonl")
 # (a checkout's; an installed package has none, and --status then estimates from its runs only)
@@ -56,7 +57,7 @@ def env_steps_per_second(directory: str) -> Optional[float]:
 def status(options: Options, specs_and_budgets, committed=()) -> str:
   """One line per run (done / partial with its env steps / missing) and an estimate of the
   time left, from each task's own measured env steps per second. `committed`: keys of runs
-  done in the committed results (`base.committed_runs`)."""
+  done in the committed results (`folder.committed_runs`)."""
   rates, lines, left = {}, [], {}
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
