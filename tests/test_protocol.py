@@ -69,5 +69,16 @@ def test_status_lists_missing_and_partial_runs(tmp_path):
   assert "partial 0/300,000 env steps" in text and "missing" in text
   assert "0/2 runs done" in text and "walker:walk 100 env steps/s" in text
   assert "about 1.7 h left" in text  # 600k env steps at its own 100/s
+  # The second run done in committed results (a folder with its evaluator log alone, 200 env
+  # steps/s): counted done, and its rate counts too.
+  committed = str(tmp_path / "results")
+  logs = os.path.join(committed, "runs", specs[1][0].key, "logs")
+  os.makedirs(logs)
+  with open(os.path.join(logs, "evaluator.csv"), "w") as f:
+    f.write("env_steps,learner_steps,return_mean,return_std,time\n1000,0,1,0,100\n"
+            "3000,0,1,0,110\n")
+  text = progress.status(options, specs, {specs[1][0].key: {"folder": committed}})
+  assert "1/2 runs done" in text and "done (committed)" in text
+  assert "walker:walk 150 env steps/s" in text and "about 0.6 h left" in text
   with open(os.path.join(partial, "provenance.json")) as f:
     assert "commit" in f.read()

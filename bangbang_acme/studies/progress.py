@@ -11,7 +11,7 @@ import numpy as np
 from bangbang_acme import runs
 from bangbang_acme.experiment import CONFIGS
 from bangbang_acme.studies.base import Options, run_dir
-from bangbang_acme.studies.folder import env_steps_done, latest_checkpoint
+from bangbang_acme.studies.folder import data_dir, env_steps_done, latest_checkpoint
 
 PROBES = os.path.join(os.path.dirname(CONFIGS), "docs", "results", "task-cost", "probes.jsonl")
 # (a checkout's; an installed package has none, and --status then estimates from its runs only)
@@ -32,17 +32,19 @@ def probed_rates(path: str = PROBES) -> dict:
 
 
 def env_steps_per_second(directory: str) -> Optional[float]:
-  """The run's own env steps per wall-clock second, from its actor logs (each stretch between a
-  start and a stop counted apart, so the time between sessions is not)."""
+  """The run's own env steps per wall-clock second, from its actor logs, else its evaluator log
+  (all a committed run keeps); each stretch between a start and a stop counted apart, so the
+  time between sessions is not."""
   logs = os.path.join(directory, "logs")
   if not os.path.isdir(logs):
     return None
   rows = []
-  for name in os.listdir(logs):
-    if name.startswith("actor") and name.endswith(".csv"):
-      log = runs.read_log(directory, name[:-4])
-      if log and "time" in log:
-        rows.append(np.stack([log["time"], log["env_steps"]], 1))
+  sources = sorted(name[:-4] for name in os.listdir(logs)
+                   if name.startswith("actor") and name.endswith(".csv"))
+  for source in sources or ["evaluator"]:
+    log = runs.read_log(directory, source)
+    if log and "time" in log:
+      rows.append(np.stack([log["time"], log["env_steps"]], 1))
   if not rows:
     return None
   data = np.concatenate(rows)
@@ -54,13 +56,15 @@ def env_steps_per_second(directory: str) -> Optional[float]:
   return float(steps[keep].sum()) / seconds if seconds > 0 else None
 
 
-def status(options: Options, specs_and_budgets, committed=()) -> str:
+def status(options: Options, specs_and_budgets, committed=None) -> str:
   """One line per run (done / partial with its env steps / missing) and an estimate of the
   time left, from each task's own measured env steps per second. `committed`: keys of runs
   done in the committed results (`folder.committed_runs`)."""
-  rates, lines, left = {}, [], {}
+  rates, lines, left, committed = {}, [], {}, committed or {}
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
+    if spec.key in committed:
+      directory = data_dir(committed[spec.key]["folder"], spec)
     rate = env_steps_per_second(directory)
     if rate:
       rates.setdefault(spec.task, []).append(rate)
@@ -76,7 +80,7 @@ def status(options: Options, specs_and_budgets, committed=()) -> str:
       state = f"partial {steps:,}/{budget:,} env steps"
     else:
       state = "missing"
-    if state != "done":
+    if not state.startswith("done"):
       left[spec.task] = left.get(spec.task, 0) + budget - steps
     lines.append(f"  {spec.key:<52} {state}")
   total, unknown, probed = 0.0, [], probed_rates()
