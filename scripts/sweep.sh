@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The benchmark sweep (configs/protocol.toml) in the background at nice 19, resumable.
 #
-#   scripts/sweep.sh start [COMMIT]   start or resume it (default: the commit it last ran, else HEAD)
+#   scripts/sweep.sh start [COMMIT]   start or resume it (default: the commit it last ran, else HEAD);
+#                                     with BBA_SWEEP_UNTIL=HH:MM it starts no run that is not
+#                                     expected to end by then (a session's end: no run is cut)
 #   scripts/sweep.sh status           each run: done / partial / missing, and the time left
 #   scripts/sweep.sh stop             SIGINT: the running run writes its final checkpoint
 #   scripts/sweep.sh export           copy the complete runs' data into docs/results/ and redraw
@@ -30,7 +32,7 @@ study() {  # study NAME ARGS...: the study command from the snapshot
   local name=$1; shift
   (cd "$SWEEP/src" && PYTHONPATH="$SWEEP/src" "$PY" launch/run_study.py "$name" \
      --runner distributed --runs_dir "$SWEEP/runs" --out "$SWEEP/studies" \
-     --committed "$ROOT/docs/results" "$@")
+     --committed "$ROOT/docs/results" ${BBA_SWEEP_UNTIL:+--until "$BBA_SWEEP_UNTIL"} "$@")
 }
 
 running() { [ -f "$SWEEP/pid" ] && kill -0 "$(cat "$SWEEP/pid")" 2>/dev/null; }
@@ -46,6 +48,10 @@ case "${1:-}" in
     fi
     (cd "$SWEEP/src" && BBA_VENV="$SWEEP/venv" bash scripts/setup_env.sh)
     echo "$commit" > "$SWEEP/commit"
+    if [ -n "${BBA_SWEEP_UNTIL:-}" ]; then  # one absolute time for every study of the sweep
+      BBA_SWEEP_UNTIL=$(date -d "$BBA_SWEEP_UNTIL" +%FT%T); export BBA_SWEEP_UNTIL
+      echo "sweep: starting no run that is not expected to end by $BBA_SWEEP_UNTIL"
+    fi
     echo "sweep: training from $commit in $SWEEP (log: $SWEEP/sweep.log)"
     # Its own session (process group), so that `stop` reaches every process of it and nothing
     # else; nice 19 from the start, inherited by every node of every run.

@@ -1,6 +1,7 @@
 """The studies' machinery without the shared smoke runs: --report from committed folders and its
 errors, run selection and configs, curves of runs evaluated on different steps, the cluster-scale
 tasks, and how the study command stops."""
+import dataclasses
 import json
 import os
 import subprocess
@@ -150,6 +151,39 @@ def test_a_run_that_ends_before_its_budget_stops_the_study(tmp_path, monkeypatch
   with pytest.raises(base.StudyInterrupted, match="ended before its budget"):
     base._train_in_processes(todo, options, lines.append)
   assert len(started) == 1 and not any(line.startswith("finished") for line in lines)
+
+
+def test_until_starts_only_the_runs_expected_to_end_in_time(tmp_path, monkeypatch):
+  """--until: each run, as it is about to start, is started only if its task's measured rate
+  says it ends in time; the later ones that fit still start."""
+  import time
+  from bangbang_acme.studies import parse_until
+  started = []
+
+  def command(options, config, directory, resume):
+    started.append(os.path.basename(directory))
+    return [sys.executable, "-c", "raise SystemExit(3)"]  # fails at once: the next one starts
+  monkeypatch.setattr(base, "run_command", command)
+  options = base.Options(out=str(tmp_path), runner="distributed", parallel=1,
+                         until=time.time() + 600)
+  specs = [(base.RunSpec("cartpole:swingup", "gaussian", seed), budget)
+           for seed, budget in enumerate((1000, 1_000_000, 2000))]
+  logs = os.path.join(base.run_dir(options, specs[0][0]), "logs")  # 1000 env steps in 10 s
+  os.makedirs(logs)
+  with open(os.path.join(logs, "actor_0.csv"), "w") as f:
+    f.write("env_steps,time\n1000,100.0\n2000,110.0\n")
+  lines = []
+  with pytest.raises(RuntimeError, match="runs failed"):
+    base.train(specs, options, lines.append)
+  assert started == [specs[0][0].key, specs[2][0].key]
+  assert any(line.startswith(f"not starting {specs[1][0].key}: about 167 min at 100 env steps/s")
+             for line in lines), lines
+  started.clear()
+  base.train(specs, dataclasses.replace(options, until=time.time() - 1), lines.append)
+  assert started == []
+  assert 0 < parse_until("06:20") - time.time() <= 24 * 3600
+  with pytest.raises(Exception, match="is not a time"):
+    parse_until("6h")
 
 
 def test_the_study_command_takes_sigint_back_when_started_with_it_ignored(tmp_path):

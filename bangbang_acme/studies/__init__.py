@@ -52,20 +52,42 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
   if committed:
     log(f"{len(committed)} of {len(specs)} runs are complete in {options.committed}/{name} "
         "(committed): they are not trained again")
+  def complete(specs):
+    return [(s, b) for s, b in specs
+            if s.key in committed or runs.is_complete(base.run_dir(options, s), b)]
   if options.no_train:
-    complete = [(s, b) for s, b in specs
-                if s.key in committed or runs.is_complete(base.run_dir(options, s), b)]
-    log(f"--no_train: {len(complete)} of {len(specs)} runs are complete")
-    if not complete:
+    log(f"--no_train: {len(complete(specs))} of {len(specs)} runs are complete")
+    if not complete(specs):
       raise ValueError("no run of this study is complete yet; see --status")
-    specs = complete
+    specs = complete(specs)
   else:
     base.train(specs, options, log, done=committed)
+    if options.until is not None:  # the runs --until did not start are not analysed
+      specs = complete(specs)
+      if not specs:
+        log(f"--until: no run of this study is complete yet; nothing written to {out_dir}")
+        return out_dir
   log(f"analysing {len(specs)} run(s) into {out_dir}")
   study.analyse(options, specs, out_dir)
   log(f"wrote {out_dir} ({', '.join(sorted(os.listdir(out_dir)))}) in "
       f"{time.time() - start:.0f} s")
   return out_dir
+
+
+def parse_until(text: str) -> float:
+  """`--until`: 'HH:MM' (the next such time on this machine's clock) or an ISO 8601 date and
+  time -> epoch seconds."""
+  import datetime
+  try:
+    if len(text) <= 5 and ":" in text:
+      hours, minutes = map(int, text.split(":"))
+      now = datetime.datetime.now()
+      when = now.replace(hour=hours, minute=minutes, second=0, microsecond=0)
+      return (when if when > now else when + datetime.timedelta(days=1)).timestamp()
+    return datetime.datetime.fromisoformat(text).timestamp()
+  except ValueError:
+    raise argparse.ArgumentTypeError(f"{text!r} is not a time: give HH:MM (e.g. 06:20) or an "
+                                     "ISO date and time (e.g. 2026-12-17T06:20)") from None
 
 
 def parse_args(argv=None):
@@ -88,6 +110,11 @@ def parse_args(argv=None):
                       "and reads nothing else")
   parser.add_argument("--no_train", action="store_true",
                       help="analyse the runs that are complete, train nothing")
+  parser.add_argument("--until", metavar="TIME", type=parse_until,
+                      help="start no run that is not expected to end by TIME (HH:MM, the next "
+                      "such time on this machine's clock, or an ISO date and time), at the env "
+                      "steps/s its task's runs measured; the runs that fit are trained in order, "
+                      "the study's figures drawn from the complete ones")
   parser.add_argument("--committed", metavar="RESULTS",
                       help="a results folder (e.g. docs/results) whose study folders' complete "
                       "runs count as done when their config is the one this study trains: not "
@@ -149,7 +176,7 @@ def main(argv=None) -> int:
                          num_actors=args.num_actors, episodes=args.episodes,
                          checkpoint_minutes=args.checkpoint_minutes, ray=args.ray,
                          ray_cpus=args.ray_cpus, ray_retries=args.ray_retries,
-                         agents=args.agents, committed=args.committed)
+                         agents=args.agents, committed=args.committed, until=args.until)
   from bangbang_acme import checkpoint
   try:
     if args.status:

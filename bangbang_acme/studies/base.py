@@ -90,6 +90,7 @@ class Options:
   ray_retries: int = 3             # times Ray runs a task again whose node was lost
   agents: Optional[Sequence[str]] = None  # the algorithms study's agents (None: all of them)
   committed: Optional[str] = None  # a results folder (docs/results) whose complete runs are done
+  until: Optional[float] = None    # epoch seconds: start no run expected to end after it
 
   def pick(self, name: str, default):
     value = getattr(self, name)
@@ -150,7 +151,11 @@ def train(specs_and_budgets, options: Options, log=print, done=()):
     todo.append((spec, run_config(spec, options, budget), directory))
   if not todo:
     return
+  fits = _fits_until(specs_and_budgets, options, done, log)
   if options.ray:
+    if options.until is not None:
+      raise ValueError("--until decides which runs this machine starts; with --ray the cluster "
+                       "schedules them: drop one of the two")
     log(f"training {len(todo)} run(s) with the {options.runner} runner as tasks on the Ray "
         f"cluster at {options.ray}, into {runs_root(options)}")
     from bangbang_acme.studies import cluster
@@ -161,6 +166,8 @@ def train(specs_and_budgets, options: Options, log=print, done=()):
   if options.runner == "local" and options.parallel == 1:
     from bangbang_acme import local
     for index, (spec, config, directory) in enumerate(todo):
+      if not fits(spec, config.num_env_steps):
+        continue
       resume = os.path.exists(os.path.join(directory, "config.json"))
       log(f"[{index + 1}/{len(todo)}] {spec.key}: {config.num_env_steps} env steps"
           + (" (resuming)" if resume else ""))
@@ -170,10 +177,33 @@ def train(specs_and_budgets, options: Options, log=print, done=()):
                                "stopped")
       log(f"    return {result['eval_return_mean']:.1f} after {result['wall_seconds']:.0f} s")
     return
-  _train_in_processes(todo, options, log)
+  _train_in_processes(todo, options, log, fits)
 
 
-def _train_in_processes(todo, options: Options, log):
+def _fits_until(specs_and_budgets, options: Options, committed, log):
+  """`fits(spec, budget)`, asked as each run is about to start: with `options.until`, whether
+  the run is expected to end before then, at the env steps/s its task's runs measured (else
+  bench/task_cost.py's); one with no rate known starts while the time is not up. A run not
+  started keeps what it has (a partial one resumes next time)."""
+  if options.until is None:
+    return lambda spec, budget: True
+  from bangbang_acme.studies import progress
+  measured = progress.measured_rates(options, specs_and_budgets, committed)
+  probed = progress.probed_rates()
+
+  def fits(spec, budget) -> bool:
+    rate = progress.task_rate(spec.task, measured, probed)
+    seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
+    if left > 0 and (seconds is None or seconds <= left):
+      return True
+    log(f"not starting {spec.key}: " + (f"about {seconds / 60:.0f} min at {rate:.0f} env steps/s"
+        if seconds is not None else "no rate known") + f", {max(0.0, left) / 60:.0f} min left "
+        "before --until")
+    return False
+  return fits
+
+
+def _train_in_processes(todo, options: Options, log, fits=lambda spec, budget: True):
   running, failed, stopped = [], [], []
   budgets = {spec.key: config.num_env_steps for spec, config, _ in todo}
   pending = list(todo)
@@ -186,6 +216,8 @@ def _train_in_processes(todo, options: Options, log):
         pending.clear()
       while pending and len(running) < options.parallel:
         spec, config, directory = pending.pop(0)
+        if not fits(spec, config.num_env_steps):
+          continue
         resume = os.path.exists(os.path.join(directory, "config.json"))
         os.makedirs(os.path.dirname(directory), exist_ok=True)
         log_path = directory + ".log"

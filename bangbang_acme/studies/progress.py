@@ -56,18 +56,35 @@ def env_steps_per_second(directory: str) -> Optional[float]:
   return float(steps[keep].sum()) / seconds if seconds > 0 else None
 
 
-def status(options: Options, specs_and_budgets, committed=None) -> str:
-  """One line per run (done / partial with its env steps / missing) and an estimate of the
-  time left, from each task's own measured env steps per second. `committed`: keys of runs
-  done in the committed results (`folder.committed_runs`)."""
-  rates, lines, left, committed = {}, [], {}, committed or {}
-  for spec, budget in specs_and_budgets:
+def measured_rates(options: Options, specs_and_budgets, committed=None) -> dict:
+  """task -> [env steps/s] of each of the specs' runs that logged any (a committed run's from
+  its committed evaluator log)."""
+  rates, committed = {}, committed or {}
+  for spec, _ in specs_and_budgets:
     directory = run_dir(options, spec)
     if spec.key in committed:
       directory = data_dir(committed[spec.key]["folder"], spec)
     rate = env_steps_per_second(directory)
     if rate:
       rates.setdefault(spec.task, []).append(rate)
+  return rates
+
+
+def task_rate(task: str, measured: dict, probed: dict) -> Optional[float]:
+  """The task's env steps/s: the median its runs measured, else bench/task_cost.py's (idle),
+  else None."""
+  if task in measured:
+    return float(np.median(measured[task]))
+  probes = [r for (t, _), r in probed.items() if t == task]
+  return float(np.median(probes)) if probes else None
+
+
+def status(options: Options, specs_and_budgets, committed=None) -> str:
+  """One line per run (done / partial with its env steps / missing) and an estimate of the
+  time left, from each task's own measured env steps per second. `committed`: the runs done
+  in the committed results (`folder.committed_runs`), whose logs give rates too."""
+  committed = committed or {}
+  rates, lines, left = measured_rates(options, specs_and_budgets, committed), [], {}
   done = 0
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
@@ -85,10 +102,9 @@ def status(options: Options, specs_and_budgets, committed=None) -> str:
     lines.append(f"  {spec.key:<52} {state}")
   total, unknown, probed = 0.0, [], probed_rates()
   for task, steps in left.items():
-    if task in rates:
-      total += steps / float(np.median(rates[task]))
-    elif any(t == task for t, _ in probed):
-      total += steps / float(np.median([r for (t, _), r in probed.items() if t == task]))
+    rate = task_rate(task, rates, probed)
+    if rate:
+      total += steps / rate
     else:
       unknown.append(task)
   summary = (f"{done}/{len(specs_and_budgets)} runs done; about {total / 3600:.1f} h left at "
@@ -97,3 +113,11 @@ def status(options: Options, specs_and_budgets, committed=None) -> str:
     summary += f" (plus {', '.join(unknown)}: no rate measured yet)"
   rate_line = "; ".join(f"{t} {np.median(r):.0f} env steps/s" for t, r in rates.items())
   return "\n".join(lines + [summary] + ([f"measured: {rate_line}"] if rate_line else []))
+
+
+def seconds_left(options: Options, spec, budget: int, rate: Optional[float]) -> Optional[float]:
+  """The expected wall-clock seconds to the end of one run at `rate` (None: no rate known)."""
+  if not rate:
+    return None
+  directory = run_dir(options, spec)
+  return max(0, budget - env_steps_done(directory, latest_checkpoint(directory))) / rate
