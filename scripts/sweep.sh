@@ -8,7 +8,9 @@
 #   scripts/sweep.sh stop             SIGINT: the running run writes its final checkpoint
 #   scripts/sweep.sh export           copy the complete runs' data into docs/results/ and redraw
 #                                     (with this tree's analysis code); histograms and
-#                                     disturbances analyse the heads runs (rollouts kept per run)
+#                                     disturbances analyse the heads runs (rollouts kept per run);
+#                                     algorithms takes the PPO and SAC runs trained into the same
+#                                     runs folder (bangbang-study algorithms --runs_dir ...)
 #
 # It trains from a snapshot of COMMIT (a git worktree in $BBA_SWEEP_DIR/src), not from this
 # working tree, so edits here never change what a running sweep trains; every run records the
@@ -97,7 +99,7 @@ case "${1:-}" in
     fi ;;
   export)  # with this tree's analysis code (not the snapshot's), from the sweep's runs
     bash scripts/setup_env.sh
-    for name in $STUDIES histograms disturbances; do
+    for name in $STUDIES histograms disturbances algorithms; do
       "$ROOT/.venv/bin/python" launch/run_study.py "$name" --no_train \
         --runs_dir "$SWEEP/runs" --out "$ROOT/docs/results" --committed "$ROOT/docs/results"
     done ;;
