@@ -112,15 +112,36 @@ def test_committed_runs_are_done_on_a_machine_without_them(out, tmp_path):
   status = study("heads", *SMOKE, "--num_env_steps", "500", "--out", new, "--runs_dir", empty,
                  "--committed", committed, "--status")
   assert "0/3 runs done" in status.stdout
-  path = os.path.join(committed, "heads", "runs", gaussian, "config.json")
-  with open(path) as f:
-    config = json.load(f)
-  config["mpo"]["num_samples"] += 1
-  with open(path, "w") as f:
-    json.dump(config, f)
+  for name in ("heads", "histograms"):  # heads would take the run from either
+    path = os.path.join(committed, name, "runs", gaussian, "config.json")
+    with open(path) as f:
+      config = json.load(f)
+    config["mpo"]["num_samples"] += 1
+    with open(path, "w") as f:
+      json.dump(config, f)
   status = study("heads", *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed,
                  "--status")
   assert "2/3 runs done" in status.stdout and f"{gaussian:<52} missing" in status.stdout
+
+
+def test_a_curves_study_takes_committed_runs_from_another_studys_folder(out, tmp_path):
+  """A run key and config name one run: `heads` takes it from another study's committed folder
+  (its evaluator log, not that study's analyses); `histograms`, whose analysis needs the run's
+  checkpoint, does not."""
+  import shutil
+  committed, empty, new = (str(tmp_path / name) for name in ("committed", "runs", "new"))
+  shutil.copytree(os.path.join(out, "heads"), os.path.join(committed, "other"))
+  gaussian = base.RunSpec("cartpole:swingup", "gaussian", 0).key
+  with open(os.path.join(committed, "other", "runs", gaussian, "analysis.json"), "w") as f:
+    f.write("{}")
+  result = study("heads", *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed)
+  assert "training" not in result.stdout and "3 of 3 runs are complete in" in result.stdout
+  data = os.path.join(new, "heads", "runs", gaussian)
+  assert os.path.exists(os.path.join(data, "logs", "evaluator.csv"))
+  assert not os.path.exists(os.path.join(data, "analysis.json"))
+  status = study("histograms", *SMOKE, "--runs_dir", empty, "--committed", committed,
+                 "--status")
+  assert "0/3 runs done" in status.stdout
 
 
 def test_histograms_smoke(out):

@@ -48,10 +48,11 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
     parse_task(spec.task)
     base.run_config(spec, options, 1)
   start = time.time()
-  committed = folder.committed_runs(options, name, specs)
+  committed = folder.committed_runs(options, name, specs,
+                                    shared=not getattr(study, "per_run_analysis", True))
   if committed:
-    log(f"{len(committed)} of {len(specs)} runs are complete in {options.committed}/{name} "
-        "(committed): they are not trained again")
+    log(f"{len(committed)} of {len(specs)} runs are complete in the committed results "
+        f"({options.committed}): they are not trained again")
   def complete(specs):
     return [(s, b) for s, b in specs
             if s.key in committed or runs.is_complete(base.run_dir(options, s), b)]
@@ -182,8 +183,10 @@ def main(argv=None) -> int:
     if args.status:
       if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; studies: {', '.join(STUDIES)}")
-      specs = STUDIES[args.name].runs(options)
-      print(progress.status(options, specs, folder.committed_runs(options, args.name, specs)))
+      study = STUDIES[args.name]
+      specs = study.runs(options)
+      print(progress.status(options, specs, folder.committed_runs(
+          options, args.name, specs, shared=not getattr(study, "per_run_analysis", True))))
       return 0
     run_study(args.name, options, log=lambda m: print(m, flush=True), report=args.report)
   except base.StudyInterrupted as e:

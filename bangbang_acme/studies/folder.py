@@ -71,61 +71,74 @@ def env_steps_done(directory: str, saved) -> int:
   return steps
 
 
-def committed_runs(options: Options, name: str, specs_and_budgets) -> dict:
-  """key -> manifest entry of each run that `options.committed`'s folder of study `name`
-  (e.g. docs/results/heads/) holds complete, with the config this study would train it with,
-  and that is not complete in the runs folder. Such a run is done: it is not trained again, and
-  its data (evaluator log, per-run analyses) comes from there. So a new machine, whose runs
-  folder is empty, trains only what the committed results lack; their checkpoints are not
-  committed, so an analysis that the folder does not already hold cannot be made for them."""
+def committed_runs(options: Options, name: str, specs_and_budgets, shared: bool = False) -> dict:
+  """key -> manifest entry (plus the `folder` it is in) of each run that `options.committed`'s
+  folder of study `name` (e.g. docs/results/heads/) holds complete, with the config this study
+  would train it with, and that is not complete in the runs folder. Such a run is done: it is
+  not trained again, and its data comes from there. So a new machine, whose runs folder is
+  empty, trains only what the committed results lack. `shared`: a study that keeps no per-run
+  analysis (its curves are its evaluator logs) also takes such a run from another study's
+  folder (a run key and config name one run: algorithms' MPO runs are the heads runs).
+  Checkpoints are not committed, so an analysis that a folder does not hold cannot be made."""
   if not options.committed:
     return {}
-  folder = os.path.join(options.committed, name)
-  try:
-    _, manifest = read_manifest(folder)
-  except ValueError:
-    return {}
-  if manifest.get("smoke") != bool(options.smoke):
-    return {}
-  entries = {e["key"]: e for e in manifest["runs"]}
-  found = {}
-  for spec, budget in specs_and_budgets:
-    entry = entries.get(spec.key)
-    if (entry is None or int(entry["budget"]) != budget or int(entry["env_steps"]) < budget
-        or runs.is_complete(run_dir(options, spec), budget)):
-      continue
+  own = os.path.join(options.committed, name)
+  folders = [own] + (sorted(os.path.join(options.committed, other)
+                            for other in os.listdir(options.committed)
+                            if other != name) if shared and os.path.isdir(options.committed)
+                     else [])
+  found, wanted = {}, [(spec, budget) for spec, budget in specs_and_budgets
+                       if not runs.is_complete(run_dir(options, spec), budget)]
+  for folder in folders:
     try:
-      saved = runs.read_config(data_dir(folder, spec))
-    except (FileNotFoundError, ValueError):
+      _, manifest = read_manifest(folder)
+    except ValueError:
       continue
-    if saved == run_config(spec, options, budget):
-      found[spec.key] = dict(entry, folder=folder)
+    if manifest.get("smoke") != bool(options.smoke):
+      continue
+    entries = {e["key"]: e for e in manifest["runs"]}
+    for spec, budget in wanted:
+      entry = entries.get(spec.key)
+      if (spec.key in found or entry is None or int(entry["budget"]) != budget
+          or int(entry["env_steps"]) < budget):
+        continue
+      try:
+        saved = runs.read_config(data_dir(folder, spec))
+      except (FileNotFoundError, ValueError):
+        continue
+      if saved == run_config(spec, options, budget):
+        found[spec.key] = dict(entry, folder=folder)
   return found
 
 
-def _copy_tree(source: str, target: str):
-  """Every file under `source` to the same place under `target`, each written atomically."""
-  for parent, _, names in os.walk(source):
-    for name in names:
-      path = os.path.join(parent, name)
+def _copy_files(source: str, target: str, names=None):
+  """The files `names` (relative paths; default: every file) under `source` to the same place
+  under `target`, each written atomically."""
+  if names is None:
+    names = [os.path.relpath(os.path.join(parent, n), source)
+             for parent, _, files in os.walk(source) for n in files]
+  for name in names:
+    path = os.path.join(source, name)
+    if os.path.exists(path):
       with open(path, "rb") as f:
-        atomic_write(os.path.join(target, os.path.relpath(path, source)), f.read(), mode="wb")
+        atomic_write(os.path.join(target, name), f.read(), mode="wb")
 
 
 def export(options: Options, specs_and_budgets, out_dir: str, collect=None, log=print):
   """Copies each run's small files into `out_dir/runs/<key>/` and writes the manifest.
   `collect(spec, run_directory, data_directory)` adds a study's own per-run files. A run that
   is done in the committed results (`committed_runs`) keeps its data and entry from there."""
-  entries = []
-  committed = committed_runs(options, os.path.basename(os.path.normpath(out_dir)),
-                             specs_and_budgets)
+  entries, name = [], os.path.basename(os.path.normpath(out_dir))
+  committed = committed_runs(options, name, specs_and_budgets, shared=collect is None)
   for spec, budget in specs_and_budgets:
     source, target = run_dir(options, spec), data_dir(out_dir, spec)
     if spec.key in committed:
       entry = dict(committed[spec.key])
       folder = entry.pop("folder")
-      if os.path.realpath(folder) != os.path.realpath(out_dir):
-        _copy_tree(data_dir(folder, spec), target)
+      if os.path.basename(folder) != name:  # another study's: its run, not its analyses
+        _copy_files(data_dir(folder, spec), target, DATA_FILES)
+      elif os.path.realpath(folder) != os.path.realpath(out_dir):
+        _copy_files(data_dir(folder, spec), target)
       entries.append(entry)
       continue
     for name in DATA_FILES:

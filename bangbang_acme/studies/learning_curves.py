@@ -88,6 +88,7 @@ class _CurveStudy:
   doc = ""
   tasks = ()
   head_defaults = base.HEADS
+  per_run_analysis = False  # drawn from the runs' evaluator logs alone (folder.committed_runs)
 
   def default_tasks(self) -> tuple:
     return self.tasks

@@ -59,6 +59,7 @@ class Penalties(learning_curves._CurveStudy):
   doc = "Training under action penalties"
   tasks = ("walker:walk", "quadruped:run")
   head_defaults = ("gaussian",)  # the paper's: penalties are a way to make the Gaussian smooth
+  per_run_analysis = True  # penalties.json: rollouts of each run's checkpoint
   PENALTIES = {
       "none": (),
       "quadratic": ("environment.action_penalty=0.5",),
