@@ -82,3 +82,21 @@ def test_status_lists_missing_and_partial_runs(tmp_path):
   assert "walker:walk 150 env steps/s" in text and "about 0.6 h left" in text
   with open(os.path.join(partial, "provenance.json")) as f:
     assert "commit" in f.read()
+
+
+def test_rates_are_per_task_and_agent():
+  """PPO's env steps/s are several times MPO's on one task: an agent's unmeasured rate is its
+  task's MPO rate times the agent's measured ratio to MPO elsewhere."""
+  measured = {("cartpole:swingup", "ppo"): [1400.0], ("cartpole:swingup", "mpo"): [100.0],
+              ("finger:spin", "mpo"): [40.0, 50.0, 60.0]}
+  probed = {("walker:walk", "gaussian"): 120.0}
+  assert progress.task_rate(("finger:spin", "mpo"), measured, probed) == 50.0
+  assert progress.task_rate(("finger:spin", "ppo"), measured, probed) == 700.0
+  assert progress.task_rate(("walker:walk", "mpo"), measured, probed) == 120.0
+  assert progress.task_rate(("walker:walk", "ppo"), measured, probed) == 1680.0
+  assert progress.task_rate(("walker:walk", "sac"), measured, probed) is None
+  options = base.Options()
+  spec = base.RunSpec("cartpole:swingup", "gaussian", 0, "ppo", ("agent=ppo",))
+  assert progress.cost_key(options, spec, 1000) == ("cartpole:swingup", "ppo")
+  assert progress.label(("cartpole:swingup", "ppo")) == "cartpole:swingup PPO"
+

@@ -182,8 +182,8 @@ def train(specs_and_budgets, options: Options, log=print, done=()):
 
 def _fits_until(specs_and_budgets, options: Options, committed, log):
   """`fits(spec, budget)`, asked as each run is about to start: with `options.until`, whether
-  the run is expected to end before then, at the env steps/s its task's runs measured (else
-  bench/task_cost.py's); one with no rate known starts while the time is not up. A run not
+  the run is expected to end before then, at the env steps/s its task's runs of its agent
+  measured (else bench/task_cost.py's, MPO's); one with no rate known starts while the time is not up. A run not
   started keeps what it has (a partial one resumes next time)."""
   if options.until is None:
     return lambda spec, budget: True
@@ -192,7 +192,7 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
   probed = progress.probed_rates()
 
   def fits(spec, budget) -> bool:
-    rate = progress.task_rate(spec.task, measured, probed)
+    rate = progress.task_rate(progress.cost_key(options, spec, budget), measured, probed)
     seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
     if left > 0 and (seconds is None or seconds <= left):
       return True

@@ -10,7 +10,7 @@ import numpy as np
 
 from bangbang_acme import runs
 from bangbang_acme.experiment import CONFIGS
-from bangbang_acme.studies.base import Options, run_dir
+from bangbang_acme.studies.base import Options, run_config, run_dir
 from bangbang_acme.studies.folder import data_dir, env_steps_done, latest_checkpoint
 
 PROBES = os.path.join(os.path.dirname(CONFIGS), "docs", "results", "task-cost", "probes.jsonl")
@@ -56,27 +56,40 @@ def env_steps_per_second(directory: str) -> Optional[float]:
   return float(steps[keep].sum()) / seconds if seconds > 0 else None
 
 
+def cost_key(options: Options, spec, budget: int) -> tuple:
+  """What sets a run's env steps/s: its task and its agent (PPO's step is a fraction of MPO's,
+  on the same task)."""
+  return spec.task, run_config(spec, options, budget).agent
+
+
 def measured_rates(options: Options, specs_and_budgets, committed=None) -> dict:
-  """task -> [env steps/s] of each of the specs' runs that logged any (a committed run's from
-  its committed evaluator log)."""
+  """(task, agent) -> [env steps/s] of each of the specs' runs that logged any (a committed
+  run's from its committed evaluator log)."""
   rates, committed = {}, committed or {}
-  for spec, _ in specs_and_budgets:
+  for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
     if spec.key in committed:
       directory = data_dir(committed[spec.key]["folder"], spec)
     rate = env_steps_per_second(directory)
     if rate:
-      rates.setdefault(spec.task, []).append(rate)
+      rates.setdefault(cost_key(options, spec, budget), []).append(rate)
   return rates
 
 
-def task_rate(task: str, measured: dict, probed: dict) -> Optional[float]:
-  """The task's env steps/s: the median its runs measured, else bench/task_cost.py's (idle),
-  else None."""
-  if task in measured:
-    return float(np.median(measured[task]))
-  probes = [r for (t, _), r in probed.items() if t == task]
-  return float(np.median(probes)) if probes else None
+def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
+  """The env steps/s of (task, agent): the median its runs measured; else for MPO
+  bench/task_cost.py's (idle); else the task's MPO rate times the agent's ratio to MPO on the
+  tasks where both were measured; else None."""
+  if key in measured:
+    return float(np.median(measured[key]))
+  task, agent = key
+  if agent == "mpo":
+    probes = [r for (t, _), r in probed.items() if t == task]
+    return float(np.median(probes)) if probes else None
+  ratios = [np.median(measured[(t, a)]) / np.median(measured[(t, "mpo")])
+            for t, a in measured if a == agent and (t, "mpo") in measured]
+  mpo = task_rate((task, "mpo"), measured, probed)
+  return float(mpo * np.median(ratios)) if ratios and mpo else None
 
 
 def status(options: Options, specs_and_budgets, committed=None) -> str:
@@ -98,21 +111,29 @@ def status(options: Options, specs_and_budgets, committed=None) -> str:
     else:
       state = "missing"
     if not state.startswith("done"):
-      left[spec.task] = left.get(spec.task, 0) + budget - steps
+      key = cost_key(options, spec, budget)
+      left[key] = left.get(key, 0) + budget - steps
     lines.append(f"  {spec.key:<52} {state}")
   total, unknown, probed = 0.0, [], probed_rates()
-  for task, steps in left.items():
-    rate = task_rate(task, rates, probed)
+  for key, steps in left.items():
+    rate = task_rate(key, rates, probed)
     if rate:
       total += steps / rate
     else:
-      unknown.append(task)
+      unknown.append(label(key))
   summary = (f"{done}/{len(specs_and_budgets)} runs done; about {total / 3600:.1f} h left at "
-             "the rates its runs measured (else bench/task_cost.py's, idle)")
+             "the rates its runs measured (else bench/task_cost.py's, idle; another agent's scaled by "
+             "its measured ratio to MPO's)")
   if unknown:
     summary += f" (plus {', '.join(unknown)}: no rate measured yet)"
-  rate_line = "; ".join(f"{t} {np.median(r):.0f} env steps/s" for t, r in rates.items())
+  rate_line = "; ".join(f"{label(k)} {np.median(r):.0f} env steps/s" for k, r in rates.items())
   return "\n".join(lines + [summary] + ([f"measured: {rate_line}"] if rate_line else []))
+
+
+def label(key: tuple) -> str:
+  """'walker:walk' for MPO (every study's agent but algorithms'), 'walker:walk PPO' else."""
+  task, agent = key
+  return task if agent == "mpo" else f"{task} {agent.upper()}"
 
 
 def seconds_left(options: Options, spec, budget: int, rate: Optional[float]) -> Optional[float]:
