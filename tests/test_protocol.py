@@ -95,6 +95,8 @@ def test_rates_are_per_task_and_agent():
   assert progress.task_rate(("walker:walk", "mpo"), measured, probed) == 120.0
   assert progress.task_rate(("walker:walk", "ppo"), measured, probed) == 1680.0
   assert progress.task_rate(("walker:walk", "sac"), measured, probed) is None
+  assert progress.task_rate(("cartpole:swingup_dense", "mpo"), measured, probed) == 100.0
+  assert progress.task_rate(("cheetah:run", "mpo"), measured, probed) is None
   options = base.Options()
   spec = base.RunSpec("cartpole:swingup", "gaussian", 0, "ppo", ("agent=ppo",))
   assert progress.cost_key(options, spec, 1000) == ("cartpole:swingup", "ppo")

@@ -181,6 +181,10 @@ def test_until_starts_only_the_runs_expected_to_end_in_time(tmp_path, monkeypatc
   started.clear()
   base.train(specs, dataclasses.replace(options, until=time.time() - 1), lines.append)
   assert started == []
+  # A task with no rate known (no run of its domain, no probe) does not start.
+  unknown = [(base.RunSpec("acrobot:swingup", "gaussian", 0), 1000)]
+  base.train(unknown, options, lines.append)
+  assert started == [] and "no rate known" in lines[-1]
   assert 0 < parse_until("06:20") - time.time() <= 24 * 3600
   with pytest.raises(Exception, match="is not a time"):
     parse_until("6h")

@@ -182,9 +182,9 @@ def train(specs_and_budgets, options: Options, log=print, done=()):
 
 def _fits_until(specs_and_budgets, options: Options, committed, log):
   """`fits(spec, budget)`, asked as each run is about to start: with `options.until`, whether
-  the run is expected to end before then, at the env steps/s its task's runs of its agent
-  measured (else bench/task_cost.py's, MPO's); one with no rate known starts while the time is not up. A run not
-  started keeps what it has (a partial one resumes next time)."""
+  the run is expected to end before then, at its task's and agent's env steps/s
+  (`progress.task_rate`); one with no rate known does not start (a run cut at the deadline
+  would be lost). A run not started keeps what it has (a partial one resumes next time)."""
   if options.until is None:
     return lambda spec, budget: True
   from bangbang_acme.studies import progress
@@ -194,11 +194,11 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
   def fits(spec, budget) -> bool:
     rate = progress.task_rate(progress.cost_key(options, spec, budget), measured, probed)
     seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
-    if left > 0 and (seconds is None or seconds <= left):
+    if seconds is not None and seconds <= left:
       return True
     log(f"not starting {spec.key}: " + (f"about {seconds / 60:.0f} min at {rate:.0f} env steps/s"
-        if seconds is not None else "no rate known") + f", {max(0.0, left) / 60:.0f} min left "
-        "before --until")
+        if seconds is not None else "no rate known (train one of its task without --until)")
+        + f", {max(0.0, left) / 60:.0f} min left before --until")
     return False
   return fits
 

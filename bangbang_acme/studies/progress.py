@@ -77,15 +77,20 @@ def measured_rates(options: Options, specs_and_budgets, committed=None) -> dict:
 
 
 def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
-  """The env steps/s of (task, agent): the median its runs measured; else for MPO
-  bench/task_cost.py's (idle); else the task's MPO rate times the agent's ratio to MPO on the
-  tasks where both were measured; else None."""
-  if key in measured:
-    return float(np.median(measured[key]))
+  """The env steps/s of (task, agent): the median its runs measured, else for MPO
+  bench/task_cost.py's (idle); else the same of the task's domain (cartpole:swingup_dense takes
+  cartpole:swingup's); else the task's MPO rate times the agent's ratio to MPO on the tasks
+  where both were measured; else None."""
   task, agent = key
+  domain = task.split(":")[0]
+  for match in (lambda t: t == task, lambda t: t.split(":")[0] == domain):
+    rates = [r for (t, a), runs_ in measured.items() if a == agent and match(t) for r in runs_]
+    if not rates and agent == "mpo":
+      rates = [r for (t, _), r in probed.items() if match(t)]
+    if rates:
+      return float(np.median(rates))
   if agent == "mpo":
-    probes = [r for (t, _), r in probed.items() if t == task]
-    return float(np.median(probes)) if probes else None
+    return None
   ratios = [np.median(measured[(t, a)]) / np.median(measured[(t, "mpo")])
             for t, a in measured if a == agent and (t, "mpo") in measured]
   mpo = task_rate((task, "mpo"), measured, probed)
