@@ -100,6 +100,14 @@ def test_committed_runs_are_done_on_a_machine_without_them(out, tmp_path):
   with open(os.path.join(committed, "heads", "manifest.json")) as f, \
        open(os.path.join(new, "heads", "manifest.json")) as g:
     assert json.load(f) == json.load(g)
+  # One run complete here and two only committed: each keeps its own analysis.
+  mixed_runs, mixed = str(tmp_path / "mixed-runs"), str(tmp_path / "mixed")
+  gaussian = base.RunSpec("cartpole:swingup", "gaussian", 0).key
+  shutil.copytree(os.path.join(out, "runs", gaussian), os.path.join(mixed_runs, gaussian))
+  study("histograms", *SMOKE, "--out", mixed, "--runs_dir", mixed_runs, "--committed", committed)
+  for head in base.HEADS:
+    key = base.RunSpec("cartpole:swingup", head, 0).key
+    assert os.path.exists(os.path.join(mixed, "histograms", "runs", key, "histogram.json")), key
   assert not os.path.exists(empty)
   with open(os.path.join(new, "histograms", "table.md")) as f:
     assert f.read() == histograms_table

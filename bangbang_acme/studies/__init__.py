@@ -30,6 +30,13 @@ STUDIES = {study.name: study for study in (
     exploration.Pointmass(), algorithms.Algorithms())}
 
 
+def committed_runs(study, options: base.Options, specs) -> dict:
+  """The study's runs done in `options.committed` (`folder.committed_runs`); a study drawn from
+  evaluator logs alone may take them from any study's folder there."""
+  return folder.committed_runs(options, study.name, specs,
+                               shared=not getattr(study, "per_run_analysis", True))
+
+
 def run_study(name: str, options: base.Options, log=print, report: bool = False) -> str:
   """Trains what study `name` needs, analyses it; returns its output directory. `report`:
   redraws the figures and tables from the study folder alone, training and reading nothing
@@ -48,8 +55,7 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
     parse_task(spec.task)
     base.run_config(spec, options, 1)
   start = time.time()
-  committed = folder.committed_runs(options, name, specs,
-                                    shared=not getattr(study, "per_run_analysis", True))
+  committed = committed_runs(study, options, specs)
   if committed:
     log(f"{len(committed)} of {len(specs)} runs are complete in the committed results "
         f"({options.committed}): they are not trained again")
@@ -57,10 +63,11 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
     return [(s, b) for s, b in specs
             if s.key in committed or runs.is_complete(base.run_dir(options, s), b)]
   if options.no_train:
-    log(f"--no_train: {len(complete(specs))} of {len(specs)} runs are complete")
-    if not complete(specs):
+    done = complete(specs)
+    log(f"--no_train: {len(done)} of {len(specs)} runs are complete")
+    if not done:
       raise ValueError("no run of this study is complete yet; see --status")
-    specs = complete(specs)
+    specs = done
   else:
     base.train(specs, options, log, done=committed)
     if options.until is not None:  # the runs --until did not start are not analysed
@@ -183,10 +190,8 @@ def main(argv=None) -> int:
     if args.status:
       if args.name not in STUDIES:
         raise ValueError(f"unknown study {args.name!r}; studies: {', '.join(STUDIES)}")
-      study = STUDIES[args.name]
-      specs = study.runs(options)
-      print(progress.status(options, specs, folder.committed_runs(
-          options, args.name, specs, shared=not getattr(study, "per_run_analysis", True))))
+      specs = STUDIES[args.name].runs(options)
+      print(progress.status(options, specs, committed_runs(STUDIES[args.name], options, specs)))
       return 0
     run_study(args.name, options, log=lambda m: print(m, flush=True), report=args.report)
   except base.StudyInterrupted as e:

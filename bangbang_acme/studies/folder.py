@@ -82,11 +82,10 @@ def committed_runs(options: Options, name: str, specs_and_budgets, shared: bool 
   Checkpoints are not committed, so an analysis that a folder does not hold cannot be made."""
   if not options.committed:
     return {}
-  own = os.path.join(options.committed, name)
-  folders = [own] + (sorted(os.path.join(options.committed, other)
-                            for other in os.listdir(options.committed)
-                            if other != name) if shared and os.path.isdir(options.committed)
-                     else [])
+  folders = [os.path.join(options.committed, name)]
+  if shared and os.path.isdir(options.committed):
+    folders += sorted(os.path.join(options.committed, other)
+                      for other in os.listdir(options.committed) if other != name)
   found, wanted = {}, [(spec, budget) for spec, budget in specs_and_budgets
                        if not runs.is_complete(run_dir(options, spec), budget)]
   for folder in folders:
@@ -141,11 +140,7 @@ def export(options: Options, specs_and_budgets, out_dir: str, collect=None, log=
         _copy_files(data_dir(folder, spec), target)
       entries.append(entry)
       continue
-    for name in DATA_FILES:
-      path = os.path.join(source, name)
-      if os.path.exists(path):
-        with open(path, "rb") as f:
-          atomic_write(os.path.join(target, name), f.read(), mode="wb")
+    _copy_files(source, target, DATA_FILES)
     if collect is not None:
       collect(spec, source, target)
     saved = latest_checkpoint(source)
