@@ -66,3 +66,18 @@ def interrupted():
     return process.returncode, stdout, stderr
 
   return run
+
+
+@pytest.fixture(scope="session")
+def heads_smoke(tmp_path_factory):
+  """The heads study's smoke runs, trained once for the session (tests/test_studies.py,
+  tests/test_committed_runs.py): every test that analyses them depends on this fixture, not on
+  another test having run first. -> (out, first command's result)."""
+  from study_commands import SMOKE, study
+  out = str(tmp_path_factory.mktemp("studies"))
+  return out, study("heads", *SMOKE, "--out", out)
+
+
+@pytest.fixture(scope="session")
+def out(heads_smoke):
+  return heads_smoke[0]
