@@ -190,6 +190,13 @@ def test_until_starts_only_the_runs_expected_to_end_in_time(tmp_path, monkeypatc
     parse_until("6h")
 
 
+def test_a_committed_folder_that_is_not_there_is_a_clear_error(tmp_path):
+  result = subprocess.run([sys.executable, "launch/run_study.py", "heads", "--status",
+                           "--committed", str(tmp_path / "nowhere")], capture_output=True,
+                          text=True)
+  assert result.returncode == 2 and "is not a folder" in result.stderr
+
+
 def test_the_study_command_takes_sigint_back_when_started_with_it_ignored(tmp_path):
   """bash starts background jobs with SIGINT ignored; the study must still stop on SIGINT."""
   import signal

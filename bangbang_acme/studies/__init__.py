@@ -164,6 +164,10 @@ def main(argv=None) -> int:
   import signal
   signal.signal(signal.SIGINT, signal.default_int_handler)
   args = parse_args(argv)
+  if args.committed and not os.path.isdir(args.committed):
+    print(f"bangbang-study: error: --committed {args.committed} is not a folder: pass the "
+          "results folder that holds the study folders (e.g. docs/results)", file=sys.stderr)
+    return 2
   if args.agents and args.name != "algorithms":
     print(f"bangbang-study: error: --agents selects the algorithms study's agents; the "
           f"{args.name} study trains MPO only: drop --agents, or run `bangbang-study "
