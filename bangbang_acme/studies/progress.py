@@ -8,11 +8,13 @@ from typing import Optional
 
 import numpy as np
 
-from bangbang_acme import runs
+from bangbang_acme import agents, runs
 from bangbang_acme.experiment import CONFIGS
 from bangbang_acme.studies.base import Options, run_config, run_dir
 from bangbang_acme.studies.folder import data_dir, env_steps_done, latest_checkpoint
 
+# The agent bench/task_cost.py probes (the default one); other agents' rates are scaled from its.
+REFERENCE = agents.DEFAULT
 PROBES = os.path.join(os.path.dirname(CONFIGS), "docs", "results", "task-cost", "probes.jsonl")
 # (a checkout's; an installed package has none, and --status then estimates from its runs only)
 
@@ -85,16 +87,16 @@ def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
   domain = task.split(":")[0]
   for match in (lambda t: t == task, lambda t: t.split(":")[0] == domain):
     rates = [r for (t, a), runs_ in measured.items() if a == agent and match(t) for r in runs_]
-    if not rates and agent == "mpo":
+    if not rates and agent == REFERENCE:
       rates = [r for (t, _), r in probed.items() if match(t)]
     if rates:
       return float(np.median(rates))
-  if agent == "mpo":
+  if agent == REFERENCE:
     return None
-  ratios = [np.median(measured[(t, a)]) / np.median(measured[(t, "mpo")])
-            for t, a in measured if a == agent and (t, "mpo") in measured]
-  mpo = task_rate((task, "mpo"), measured, probed)
-  return float(mpo * np.median(ratios)) if ratios and mpo else None
+  ratios = [np.median(measured[(t, a)]) / np.median(measured[(t, REFERENCE)])
+            for t, a in measured if a == agent and (t, REFERENCE) in measured]
+  reference = task_rate((task, REFERENCE), measured, probed)
+  return float(reference * np.median(ratios)) if ratios and reference else None
 
 
 def status(options: Options, specs_and_budgets, committed=None) -> str:
@@ -138,7 +140,7 @@ def status(options: Options, specs_and_budgets, committed=None) -> str:
 def label(key: tuple) -> str:
   """'walker:walk' for MPO (every study's agent but algorithms'), 'walker:walk PPO' else."""
   task, agent = key
-  return task if agent == "mpo" else f"{task} {agent.upper()}"
+  return task if agent == REFERENCE else f"{task} {agent.upper()}"
 
 
 def seconds_left(options: Options, spec, budget: int, rate: Optional[float]) -> Optional[float]:
