@@ -84,6 +84,37 @@ def test_status_lists_missing_and_partial_runs(tmp_path):
     assert "commit" in f.read()
 
 
+def test_rates_come_from_every_run_the_study_can_see(tmp_path):
+  """An agent that a study has not yet run on any of its tasks takes its ratio to MPO from
+  other studies' runs: those of the runs folder and of the committed study folders, each run
+  counted once."""
+  import shutil
+  from bangbang_acme import runs
+  committed = str(tmp_path / "results")
+  options = base.Options(runs_dir=str(tmp_path / "runs"), committed=committed)
+  ppo = base.RunSpec("cartpole:swingup", "gaussian", 0, "ppo", ("agent=ppo",))
+  mpo = base.RunSpec("cartpole:swingup", "gaussian", 0)
+  finger = base.RunSpec("finger:spin", "gaussian", 0)
+
+  def logged(directory, spec, steps_in_10_s):
+    runs.prepare_run_dir(base.run_config(spec, options, 1000), directory, resume=False)
+    os.makedirs(os.path.join(directory, "logs"))
+    with open(os.path.join(directory, "logs", "actor_0.csv"), "w") as f:
+      f.write(f"env_steps,time\n1000,100.0\n{1000 + steps_in_10_s},110.0\n")
+  logged(base.run_dir(options, ppo), ppo, 10_000)                  # 1000/s, runs folder
+  logged(os.path.join(committed, "heads", "runs", mpo.key), mpo, 1000)   # 100/s, committed
+  logged(base.run_dir(options, finger), finger, 500)                # 50/s
+  shutil.copytree(base.run_dir(options, ppo),                       # the same run, committed
+                  os.path.join(committed, "algorithms", "runs", ppo.key))
+  finger_ppo = base.RunSpec("finger:spin", "gaussian", 0, "ppo", ("agent=ppo",))
+  measured = progress.measured_rates(options, [(finger_ppo, 1000)])
+  assert measured == {("cartpole:swingup", "ppo"): [1000.0], ("cartpole:swingup", "mpo"): [100.0],
+                      ("finger:spin", "mpo"): [50.0]}
+  assert progress.task_rate(("finger:spin", "ppo"), measured, {}) == 500.0
+  assert "about 0.0 h left" in progress.status(options, [(finger_ppo, 1000)])
+  assert "no rate measured" not in progress.status(options, [(finger_ppo, 1000)])
+
+
 def test_rates_are_per_task_and_agent():
   """PPO's env steps/s are several times MPO's on one task: an agent's unmeasured rate is its
   task's MPO rate times the agent's measured ratio to MPO elsewhere."""

@@ -188,10 +188,10 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
   if options.until is None:
     return lambda spec, budget: True
   from bangbang_acme.studies import progress
-  measured = progress.measured_rates(options, specs_and_budgets, committed)
   probed = progress.probed_rates()
 
-  def fits(spec, budget) -> bool:
+  def fits(spec, budget) -> bool:  # rates read again at each start: the runs just ended count
+    measured = progress.measured_rates(options, specs_and_budgets, committed)
     rate = progress.task_rate(progress.cost_key(options, spec, budget), measured, probed)
     seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
     if seconds is not None and seconds <= left:

@@ -10,7 +10,7 @@ import numpy as np
 
 from bangbang_acme import agents, runs
 from bangbang_acme.experiment import CONFIGS
-from bangbang_acme.studies.base import Options, run_config, run_dir
+from bangbang_acme.studies.base import Options, run_config, run_dir, runs_root
 from bangbang_acme.studies.folder import data_dir, env_steps_done, latest_checkpoint
 
 # The agent bench/task_cost.py probes (the default one); other agents' rates are scaled from its.
@@ -66,16 +66,49 @@ def cost_key(options: Options, spec, budget: int) -> tuple:
 
 def measured_rates(options: Options, specs_and_budgets, committed=None) -> dict:
   """(task, agent) -> [env steps/s] of each of the specs' runs that logged any (a committed
-  run's from its committed evaluator log)."""
-  rates, committed = {}, committed or {}
+  run's from its committed evaluator log), and of every other run in the runs folder or in a
+  study folder of `options.committed` (a run counted once, by its name): a study that has not
+  yet run an agent on any of its tasks still gets its ratio to MPO from other studies' runs."""
+  rates, committed, seen = {}, committed or {}, set()
+
+  def add(key, directory):
+    rate = env_steps_per_second(directory)
+    if rate:
+      rates.setdefault(key, []).append(rate)
+
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
     if spec.key in committed:
       directory = data_dir(committed[spec.key]["folder"], spec)
-    rate = env_steps_per_second(directory)
-    if rate:
-      rates.setdefault(cost_key(options, spec, budget), []).append(rate)
+    seen.add(os.path.basename(os.path.normpath(directory)))
+    add(cost_key(options, spec, budget), directory)
+  for directory in _other_runs(options):
+    name = os.path.basename(directory)
+    if name in seen:
+      continue
+    seen.add(name)
+    try:
+      config = runs.read_config(directory)
+    except (FileNotFoundError, ValueError):
+      continue
+    add((config.task, config.agent), directory)
   return rates
+
+
+def _other_runs(options: Options):
+  """Every run directory (one with a config.json) in the runs folder and in the `runs/` of each
+  study folder of `options.committed`."""
+  parents = [runs_root(options)]
+  if options.committed and os.path.isdir(options.committed):
+    parents += [os.path.join(options.committed, study, "runs")
+                for study in sorted(os.listdir(options.committed))]
+  for parent in parents:
+    if not os.path.isdir(parent):
+      continue
+    for name in sorted(os.listdir(parent)):
+      directory = os.path.join(parent, name)
+      if os.path.isfile(os.path.join(directory, "config.json")):
+        yield directory
 
 
 def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
