@@ -98,7 +98,11 @@ def make_adder(config: ExperimentConfig, client, kind: str = "own", on_wait=None
 
 
 def make_iterator(config: ExperimentConfig, server_address: str):
+  """The learner's batches: an on-policy agent's queue through `replay.QueueIterator` (each
+  item once, none fetched ahead), a replay table through tf.data, sampling ahead."""
   from bangbang_acme import replay
+  if on_policy(config):
+    return replay.QueueIterator(server_address, batch_size(config), table=table_name(config))
   return replay.BatchIterator(server_address, batch_size(config), config.replay.prefetch_size,
                               steps_per_update(config), table=table_name(config))
 

@@ -215,6 +215,42 @@ def _to_batch(sample) -> SequenceBatch:
                        mask=step.extras["mask"])
 
 
+class QueueIterator:
+  """Yields `SequenceBatch`es (numpy) of the next `batch_size` items of a Reverb queue, taken
+  in Python with Reverb's own sampler, no tf.data: an on-policy learner's batch exists only once
+  its last item is in, and the actors wait for the update it makes, so nothing arrives after it
+  to push it through a pipeline. A tf.data pipeline (an interleave and a prefetch, each its own
+  thread) once held such a finished batch and never handed it on: a local PPO run on
+  finger:spin hung at its 250th batch with every item of the queue sampled (the server's
+  insert and sample counts both 16000) and the learner waiting. Each item is taken once, in
+  the queue's order; a batch asks for exactly its own items."""
+
+  def __init__(self, server_address: str, batch_size: int, table: str, client=None):
+    self._client = client or reverb.Client(server_address)
+    self._table = table
+    self._batch_size = batch_size
+    self._signature = None
+
+  def __iter__(self):
+    return self
+
+  def close(self):
+    self._client = None
+
+  def __next__(self) -> SequenceBatch:
+    import tree
+    if self._signature is None:
+      self._signature = self._client.server_info()[self._table].signature
+    items = [tree.unflatten_as(self._signature, sample.data)
+             for sample in self._client.sample(self._table, self._batch_size,
+                                               emit_timesteps=False)]
+    return _to_batch(_Sample(tree.map_structure(lambda *x: np.stack(x), *items)))
+
+
+class _Sample(collections.namedtuple("_Sample", "data")):
+  """A stacked batch where `_to_batch` expects a Reverb sample."""
+
+
 class BatchIterator:
   """Yields `SequenceBatch`es (numpy) from a Reverb dataset that samples ahead in TensorFlow.
 

@@ -201,3 +201,33 @@ def test_own_sequence_writer_starts_afresh_after_a_cut_off_episode():
   episodes = [set(item[0][:, 1].tolist()) - {0.0} for item in found]  # observation[:, 1]
   assert len(found) == 3 and episodes[1] == episodes[2] == {2.0}  # never mixed with episode 0
   server2.stop()
+
+
+def test_the_on_policy_queue_gives_each_item_once_in_order_and_takes_none_ahead():
+  """PPO's batches (`replay.QueueIterator`): each next() takes exactly its batch's items off the
+  queue, in the order they were written (an episode's consecutive items share their boundary
+  step), and fetches nothing ahead: tf.data's sampling ahead left a finished batch in its
+  pipeline with the actors waiting on it (a local PPO run hung)."""
+  config = load_config("configs/smoke.toml", [
+      "agent=ppo", "ppo.batch_size=4", "ppo.sequence_length=5", "ppo.queue_batches=8",
+      "environment.action_repeat=10"])
+  env = builder.make_env(config)
+  server = reverb.Server(builder.make_tables(config, env), port=None)
+  try:
+    client = reverb.Client(f"localhost:{server.port}")
+    write_episodes(config, env, client, 100)  # one episode of 100 steps: 25 items of 4 steps
+    table = builder.table_name(config)
+    written = client.server_info()[table].current_size
+    assert written == 25
+    iterator = builder.make_iterator(config, f"localhost:{server.port}")
+    assert isinstance(iterator, replay.QueueIterator)
+    batches = [next(iterator) for _ in range(3)]
+    info = client.server_info()[table]
+    assert info.rate_limiter_info.sample_stats.completed == 12 and info.current_size == 13
+    observation = np.concatenate([b.observation for b in batches])
+    assert observation.shape == (12, 5, 5) and batches[0].action.shape == (4, 5, 1)
+    # Item k+1 starts at item k's bootstrap step: the items came in the order written.
+    np.testing.assert_array_equal(observation[1:, 0], observation[:-1, -1])
+    assert np.all(batches[0].mask == 1.0)
+  finally:
+    server.stop()
