@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 
-from bangbang_acme import checkpoint, loopback, nodes
+from bangbang_acme import checkpoint, loopback, nodes, runs
 from bangbang_acme.experiment import ExperimentConfig
 from bangbang_acme.runs import prepare_run_dir
 from bangbang_acme.progress import Progress
@@ -232,6 +232,12 @@ def run(config: ExperimentConfig, run_dir: str, *, num_actors: int, resume: bool
   if resume:
     for line in describe_resume(config, run_dir, saved):
       _say(line)
+    learner_steps = int(saved.meta.get("learner_steps", 0)) if saved is not None else 0
+    dropped = runs.trim_logs(run_dir, int(read_counts(run_dir).get("env_steps", 0)),
+                             learner_steps)
+    if dropped:
+      _say("resuming: dropped the log rows past what the run continues from ("
+           + ", ".join(f"{n} from {name}" for name, n in dropped.items()) + ")")
   from bangbang_acme import distributed
   log_dir = os.path.join(run_dir, distributed.NODE_LOG_DIR)
   if stop.requested:

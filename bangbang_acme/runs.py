@@ -122,6 +122,46 @@ def prepare_run_dir(config: ExperimentConfig, run_dir: str, resume: bool, lock: 
   return saved
 
 
+def trim_logs(run_dir: str, env_steps: int, learner_steps: int) -> dict:
+  """Drops the CSV log rows of a stretch whose training a resume does not keep: rows past
+  `env_steps` (actor and evaluator logs) or past `learner_steps` (the learner's), the counts
+  the resumed run continues from. A run killed after its last checkpoint (kill -9, a hang,
+  a lost machine) otherwise logs that stretch twice, and its curves go back and forth. Each
+  log is rewritten atomically; returns {log name: rows dropped} for the logs that lost any.
+  TensorBoard's event files keep both stretches (it draws the later one over the earlier)."""
+  logs, dropped = os.path.join(run_dir, "logs"), {}
+  names = sorted(n for n in os.listdir(logs) if n.endswith(".csv")) if os.path.isdir(logs) else []
+  for name in names:
+    key, limit = (("learner_steps", learner_steps) if name == "learner.csv"
+                  else ("env_steps", env_steps))
+    path = os.path.join(logs, name)
+    with open(path, newline="") as f:
+      lines = f.read().splitlines(keepends=True)
+    if not lines:
+      continue
+    header = next(csv.reader(lines[:1]))
+    if key not in header:
+      continue
+    column = header.index(key)
+    kept = [line for line in lines[1:] if _row_value(line, column, len(header)) <= limit]
+    if len(kept) < len(lines) - 1:
+      dropped[name] = len(lines) - 1 - len(kept)
+      atomic_write(path, "".join(lines[:1] + kept))
+  return dropped
+
+
+def _row_value(line: str, column: int, width: int) -> float:
+  """The row's value in `column`; infinite for a torn row (the process killed mid-write: fewer
+  fields than the header, or no newline), which goes too."""
+  fields = next(csv.reader([line]), [])
+  if len(fields) != width or not line.endswith("\n"):
+    return float("inf")
+  try:
+    return float(fields[column])
+  except ValueError:
+    return float("inf")
+
+
 def source_commit() -> dict:
   """The git commit of this package's source tree and whether it has uncommitted changes
   ({"commit": None} outside a git checkout, e.g. an installed wheel)."""

@@ -135,3 +135,25 @@ def test_a_run_resumes_when_only_another_agents_section_changed(tmp_path):
   own = load_config("configs/smoke.toml", ["mpo.num_samples=7"])
   with pytest.raises(checkpoint.CheckpointError, match=r"different config \(mpo differ\)"):
     runs.prepare_run_dir(own, run_dir, resume=True)
+
+
+def test_trim_logs_drops_the_rows_past_the_resumed_counts(tmp_path):
+  """A run resumed from a checkpoint older than its logs (killed after it) drops the rows of
+  the lost stretch: env steps for actors and the evaluator, learner steps for the learner,
+  and a torn last row; logs without the column and the rows at the counts stay."""
+  from bangbang_acme import runs
+  logs = tmp_path / "logs"
+  logs.mkdir()
+  (logs / "actor_0.csv").write_text("env_steps,time\n1000,1\n2000,2\n3000,3\n30")
+  (logs / "evaluator.csv").write_text("env_steps,learner_steps,return_mean,time\n"
+                                      "2000,50,1,1\n4000,90,2,2\n")
+  (logs / "learner.csv").write_text("learner_steps,loss,time\n40,1,1\n50,1,2\n60,1,3\n")
+  (logs / "other.csv").write_text("a,b\n1,2\n")
+  dropped = runs.trim_logs(str(tmp_path), env_steps=2000, learner_steps=50)
+  assert dropped == {"actor_0.csv": 2, "evaluator.csv": 1, "learner.csv": 1}
+  assert (logs / "actor_0.csv").read_text() == "env_steps,time\n1000,1\n2000,2\n"
+  assert (logs / "evaluator.csv").read_text().splitlines()[-1] == "2000,50,1,1"
+  assert (logs / "learner.csv").read_text().splitlines()[-1] == "50,1,2"
+  assert (logs / "other.csv").read_text() == "a,b\n1,2\n"
+  assert runs.trim_logs(str(tmp_path), env_steps=2000, learner_steps=50) == {}
+  assert runs.trim_logs(str(tmp_path / "nowhere"), 0, 0) == {}

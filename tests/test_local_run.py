@@ -87,6 +87,13 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   assert open(good, "rb").read() == before
   # That run's own checkpoint (named by learner step) is the newest that loads.
   assert checkpoint.latest(os.path.dirname(good)).meta["counts"]["env_steps"] == 3000
+  # The logs of the lost stretch (2000 to 3000, trained again) are dropped, not logged twice.
+  assert "dropped the log rows past the checkpoint" in out.stderr
+  for name, key in (("actor", "env_steps"), ("evaluator", "env_steps"),
+                    ("learner", "learner_steps")):
+    logged = [float(r[key]) for r in rows(os.path.join(run_dir, "logs", f"{name}.csv"))]
+    assert logged == sorted(logged), name
+  assert rows(os.path.join(run_dir, "logs", "actor.csv"))[-1]["env_steps"] == "3000"
   # A corrupt replay checkpoint is an error that says what to do.
   tables, = glob.glob(os.path.join(run_dir, "replay", "*", "tables.tfrecord"))
   with open(tables, "r+b") as f:
