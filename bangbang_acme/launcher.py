@@ -236,8 +236,8 @@ def run(config: ExperimentConfig, run_dir: str, *, num_actors: int, resume: bool
     dropped = runs.trim_logs(run_dir, int(read_counts(run_dir).get("env_steps", 0)),
                              learner_steps)
     if dropped:
-      _say("resuming: dropped the log rows past what the run continues from ("
-           + ", ".join(f"{n} from {name}" for name, n in dropped.items()) + ")")
+      _say("resuming: dropped the log rows past what the run continues from "
+           f"({runs.describe_dropped(dropped)})")
   from bangbang_acme import distributed
   log_dir = os.path.join(run_dir, distributed.NODE_LOG_DIR)
   if stop.requested:

@@ -79,10 +79,6 @@ class _Schedule:
     return calls
 
 
-def _rows(dropped: dict) -> str:
-  return ", ".join(f"{n} from {name}" for name, n in dropped.items())
-
-
 def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
         checkpoint_minutes: float = 10.0, quiet: bool = False, tensorboard: bool = True) -> dict:
   """Trains until `config.num_env_steps`; returns the final counts and evaluation."""
@@ -94,8 +90,8 @@ def run(config: ExperimentConfig, run_dir: str, *, resume: bool = False,
     resumed = runs.checkpoint_counts(saved) if saved is not None else {}
     dropped = runs.trim_logs(run_dir, resumed.get("env_steps", 0), resumed.get("learner_steps", 0))
     if dropped and not quiet:
-      print(f"resuming: dropped the log rows past the checkpoint ({_rows(dropped)})",
-            file=sys.stderr)
+      print("resuming: dropped the log rows past the checkpoint "
+            f"({runs.describe_dropped(dropped)})", file=sys.stderr)
 
   environment = builder.make_env(config)
   eval_environment = builder.make_env(config, builder.EVALUATION_SEED_OFFSET)

@@ -10,6 +10,7 @@ from typing import Callable, Optional
 
 import numpy as np
 import reverb
+import tree
 from acme import specs as acme_specs
 from acme.adders import reverb as adders
 from acme.datasets import reverb as acme_datasets
@@ -225,8 +226,8 @@ class QueueIterator:
   insert and sample counts both 16000) and the learner waiting. Each item is taken once, in
   the queue's order; a batch asks for exactly its own items."""
 
-  def __init__(self, server_address: str, batch_size: int, table: str, client=None):
-    self._client = client or reverb.Client(server_address)
+  def __init__(self, server_address: str, batch_size: int, table: str):
+    self._client = reverb.Client(server_address)
     self._table = table
     self._batch_size = batch_size
     self._signature = None
@@ -238,7 +239,6 @@ class QueueIterator:
     self._client = None
 
   def __next__(self) -> SequenceBatch:
-    import tree
     if self._signature is None:
       self._signature = self._client.server_info()[self._table].signature
     items = [tree.unflatten_as(self._signature, sample.data)

@@ -150,6 +150,11 @@ def trim_logs(run_dir: str, env_steps: int, learner_steps: int) -> dict:
   return dropped
 
 
+def describe_dropped(dropped: dict) -> str:
+  """`trim_logs`'s result for the terminal: "12 from evaluator.csv, 3 from learner.csv"."""
+  return ", ".join(f"{n} from {name}" for name, n in dropped.items())
+
+
 def _row_value(line: str, column: int, width: int) -> float:
   """The row's value in `column`; infinite for a torn row (the process killed mid-write: fewer
   fields than the header, or no newline), which goes too."""
