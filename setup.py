@@ -50,6 +50,7 @@ DISTRIBUTED = [
     "tensorboard==2.8.0",
     "tqdm",
     "absl-py",
+    "dm-tree",  # replay.QueueIterator rebuilds PPO's batches with tree.unflatten_as
 ]
 
 setuptools.setup(

@@ -15,7 +15,7 @@ DISTRIBUTION = {
     "launchpad": "dm-launchpad", "acme": "dm-acme", "tensorflow": "tensorflow-cpu",
     "tensorboard": "tensorboard", "tqdm": "tqdm", "matplotlib": "matplotlib", "PIL": "pillow", "imageio": "imageio",
     "pytest": "pytest", "rlax": "rlax", "chex": "chex", "psutil": "psutil",
-    "courier": "dm-launchpad", "ray": "ray",
+    "courier": "dm-launchpad", "ray": "ray", "tree": "dm-tree",
 }
 # Modules that run only with the distributed stack, or only for figures and videos.
 DISTRIBUTED_MODULES = {"replay", "nodes", "launcher", "distributed", "local", "builder",
