@@ -38,6 +38,11 @@ def _softplus(x):
   return np.logaddexp(0.0, x)
 
 
+def _bound(unit, minimum, maximum):
+  """unit in [-1, 1] mapped affinely onto [minimum, maximum] (numpy or jax arrays)."""
+  return (maximum + minimum) / 2.0 + (maximum - minimum) / 2.0 * unit
+
+
 @dataclasses.dataclass(frozen=True)
 class PolicyHead:
   """Base of the head kinds; `PolicyHead.parse(name)` is `parse(name)`."""
@@ -76,14 +81,17 @@ class GaussianHead(PolicyHead):
     return None
 
   def build(self, x, num_dims: int, atoms, *, w_init, init_scale: float, min_scale: float,
-            squash_bounds=None, free_stddev: bool = False):
+            squash_bounds=None, free_stddev: bool = False, mean_bounds=None):
     """`free_stddev`: one learned log-stddev per action dimension, independent of the state
-    (PPO's), stddev = min_scale + exp(log_stddev), starting at init_scale."""
+    (PPO's), stddev = min_scale + exp(log_stddev), starting at init_scale. `mean_bounds`
+    (minimum, maximum): the mean is centre + half-range·tanh(linear), inside the bounds."""
     import haiku as hk
     import jax
     import jax.numpy as jnp
     from bangbang_acme import distributions
     mean = hk.Linear(num_dims, w_init=w_init, name="mean")(x)
+    if mean_bounds is not None:
+      mean = _bound(jnp.tanh(mean), *mean_bounds)
     if free_stddev:
       start = float(np.log(init_scale - min_scale))
       with hk.name_scope("stddev"):
@@ -98,10 +106,13 @@ class GaussianHead(PolicyHead):
       return distributions.TanhGaussian(mean, stddev, *squash_bounds)
     return distributions.DiagonalGaussian(mean, stddev)
 
-  def numpy_outputs(self, x, layers, atoms, *, init_scale: float, min_scale: float):
+  def numpy_outputs(self, x, layers, atoms, *, init_scale: float, min_scale: float,
+                    mean_bounds=None):
     """x: the torso's output; layers: the parameters of `output_layers`."""
     mean_layer, stddev_layer = layers
     mean = x @ mean_layer["w"] + mean_layer["b"]
+    if mean_bounds is not None:
+      mean = _bound(np.tanh(mean), *mean_bounds)
     if "log_stddev" in stddev_layer:  # free_stddev
       return mean, np.broadcast_to(min_scale + np.exp(stddev_layer["log_stddev"]), mean.shape)
     raw = x @ stddev_layer["w"] + stddev_layer["b"]
@@ -160,7 +171,7 @@ class CategoricalHead(PolicyHead):
     return distributions.make_atoms(minimum, maximum, self.num_atoms)
 
   def build(self, x, num_dims: int, atoms, *, w_init, init_scale: float, min_scale: float,
-            squash_bounds=None, free_stddev: bool = False):
+            squash_bounds=None, free_stddev: bool = False, mean_bounds=None):
     import haiku as hk
     import jax.numpy as jnp
     from bangbang_acme import distributions
@@ -168,7 +179,8 @@ class CategoricalHead(PolicyHead):
     logits = logits.reshape(logits.shape[:-1] + (num_dims, self.num_atoms))
     return distributions.FactorisedCategorical(logits, jnp.asarray(atoms))
 
-  def numpy_outputs(self, x, layers, atoms, *, init_scale: float, min_scale: float):
+  def numpy_outputs(self, x, layers, atoms, *, init_scale: float, min_scale: float,
+                    mean_bounds=None):
     (layer,) = layers
     logits = x @ layer["w"] + layer["b"]
     return logits.reshape(logits.shape[:-1] + atoms.shape)

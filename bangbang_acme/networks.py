@@ -33,6 +33,8 @@ class Networks:
   min_scale: float = 1e-3
   # (minimum [D], maximum [D]) when a Gaussian head's samples are tanh-squashed into the bounds.
   squash_bounds: Optional[tuple] = dataclasses.field(default=None, compare=False)
+  # (minimum [D], maximum [D]) when a Gaussian head's mean is tanh-bounded into the bounds.
+  mean_bounds: Optional[tuple] = dataclasses.field(default=None, compare=False)
 
   def init(self, key):
     """(policy_params, critic_params) for a single unbatched observation."""
@@ -85,6 +87,48 @@ def layer_norm_mlp(sizes: Sequence[int], activate_final: bool = True) -> hk.Modu
   return forward
 
 
+# The observation normaliser's parameters: a module of both networks' parameters, so that the
+# actors' policy, checkpoints and the published parameters carry its statistics with the weights.
+NORMALIZER = "observation_normalizer"
+_NORMALIZER_MIN_STD = 1e-2  # a constant observation dimension is divided by this, not by 0
+
+
+def normalize_observations(obs):
+  """(obs - mean) / std with the running statistics held as parameters of module NORMALIZER:
+  `count`, `mean` and `mean_square` (no gradient reaches them; the learner sets them with
+  `update_normalizer`). They start at count 0, mean 0 and mean square 1: the identity."""
+  size = obs.shape[-1]
+  with hk.name_scope(NORMALIZER):
+    hk.get_parameter("count", [], jnp.float32, init=jnp.zeros)
+    mean = hk.get_parameter("mean", [size], jnp.float32, init=jnp.zeros)
+    mean_square = hk.get_parameter("mean_square", [size], jnp.float32, init=jnp.ones)
+  mean, mean_square = jax.lax.stop_gradient(mean), jax.lax.stop_gradient(mean_square)
+  return (obs - mean) / normalizer_std(mean, mean_square, jnp)
+
+
+def normalizer_std(mean, mean_square, xp=np):
+  return xp.maximum(xp.sqrt(xp.maximum(mean_square - xp.square(mean), 0.0)), _NORMALIZER_MIN_STD)
+
+
+def update_normalizer(params: dict, observations, mask) -> dict:
+  """`params` with the normaliser's statistics extended by `observations` [N, O] where `mask`
+  [N] is 1: the mean and mean square over every observation seen so far, each weighted once.
+  Params without a normaliser come back as they are."""
+  if NORMALIZER not in params:
+    return params
+  old = params[NORMALIZER]
+  new_count = jnp.sum(mask)
+  total = old["count"] + new_count
+  w_old = old["count"] / jnp.maximum(total, 1.0)
+  w_new = 1.0 - w_old
+  batch_mean = lambda x: jnp.sum(x * mask[:, None], 0) / jnp.maximum(new_count, 1.0)
+  stats = {"count": total,
+           "mean": w_old * old["mean"] + w_new * batch_mean(observations),
+           "mean_square": w_old * old["mean_square"] + w_new * batch_mean(jnp.square(observations))}
+  return {**params, NORMALIZER: jax.tree_util.tree_map(
+      lambda n, o: jnp.where(new_count > 0, n, o).astype(o.dtype), stats, old)}
+
+
 _DEFAULTS = NetworkConfig()  # the one place network defaults live
 
 
@@ -97,7 +141,8 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
                   clip_critic_actions: bool = _DEFAULTS.clip_critic_actions,
                   num_critics: int = 1,
                   squash: bool = False, state_value: bool = False,
-                  free_stddev: bool = False) -> Networks:
+                  free_stddev: bool = False, observation_normalizer: bool = False,
+                  bounded_mean: bool = False) -> Networks:
   """Networks for actions bounded per dimension by [action_minimum, action_maximum].
 
   init_scale: the Gaussian's initial stddev; min_scale: its floor (stddev = softplus + min).
@@ -107,6 +152,9 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
   squash: a Gaussian head's samples go through tanh into the bounds (SAC's policy).
   state_value: the critic is V(s), its action argument ignored (PPO's).
   free_stddev: a Gaussian head's stddev is one learned parameter per dimension (PPO's).
+  observation_normalizer: both networks see (obs - mean) / std, running statistics kept in their
+    parameters (`normalize_observations`; the learner updates them, `update_normalizer`).
+  bounded_mean: a Gaussian head's mean is tanh-bounded into the action bounds (Tonic's PPO).
   """
   head = heads.parse(head)
   minimum = np.asarray(action_minimum, np.float32).reshape(-1)
@@ -114,12 +162,15 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
   num_dims = minimum.shape[0]
   atoms = head.make_atoms(minimum, maximum)
   squash_bounds = (minimum, maximum) if squash and head.unbounded else None
+  mean_bounds = (minimum, maximum) if bounded_mean and head.unbounded else None
+  inputs = normalize_observations if observation_normalizer else (lambda obs: obs)
   small = hk.initializers.VarianceScaling(1e-4, "fan_in", "truncated_normal")
 
   def policy_fn(obs):
-    x = layer_norm_mlp(policy_layer_sizes)(obs)
+    x = layer_norm_mlp(policy_layer_sizes)(inputs(obs))
     return head.build(x, num_dims, atoms, w_init=small, init_scale=init_scale,
-                      min_scale=min_scale, squash_bounds=squash_bounds, free_stddev=free_stddev)
+                      min_scale=min_scale, squash_bounds=squash_bounds, free_stddev=free_stddev,
+                      mean_bounds=mean_bounds)
 
   def one_critic(obs, action):
     # obs [..., O] may have fewer leading dimensions than action [..., D]: it broadcasts.
@@ -127,6 +178,7 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
     return hk.Linear(1, name="q")(x)[..., 0]
 
   def critic_fn(obs, action=None):
+    obs = inputs(obs)
     if state_value:
       return hk.Linear(1, name="v")(layer_norm_mlp(critic_layer_sizes)(obs))[..., 0]
     if clip_critic_actions:
@@ -143,4 +195,4 @@ def make_networks(action_minimum, action_maximum, observation_size: int,
                   critic=hk.without_apply_rng(hk.transform(critic_fn)),
                   head=head, observation_size=observation_size, action_size=num_dims,
                   atoms=atoms, init_scale=init_scale, min_scale=min_scale,
-                  squash_bounds=squash_bounds)
+                  squash_bounds=squash_bounds, mean_bounds=mean_bounds)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bangbang_acme.networks import Networks
+from bangbang_acme.networks import NORMALIZER, Networks, normalizer_std
 
 _LAYER_NORM_EPS = 1e-5  # Haiku's default
 
@@ -26,6 +26,8 @@ class NumpyPolicy:
     self._head = networks.head
     self._atoms = None if networks.atoms is None else np.asarray(networks.atoms, np.float32)
     self._scales = {"init_scale": networks.init_scale, "min_scale": networks.min_scale}
+    if networks.mean_bounds is not None:
+      self._scales["mean_bounds"] = tuple(np.asarray(b, np.float32) for b in networks.mean_bounds)
     self._squash = (None if networks.squash_bounds is None else
                     tuple(np.asarray(b, np.float32) for b in networks.squash_bounds))
     self._layers = None
@@ -35,6 +37,9 @@ class NumpyPolicy:
          for name, leaf in params.items()}
     hidden = sorted((n for n in p if n.startswith("mlp/~/linear_")),
                     key=lambda n: int(n.rsplit("_", 1)[1]))
+    stats = p.get(NORMALIZER)  # the observation normaliser's (networks.normalize_observations)
+    self._normalizer = None if stats is None else (
+        stats["mean"], normalizer_std(stats["mean"], stats["mean_square"]))
     self._layers = (p["linear"], p["layer_norm"], [p[n] for n in hidden],
                     [p[n] for n in self._head.output_layers])
 
@@ -42,7 +47,10 @@ class NumpyPolicy:
     """The head's outputs: (mean, stddev) for the Gaussian head, logits [D, K] for a
     categorical one."""
     first, norm, hidden, output_layers = self._layers
-    x = np.asarray(obs, np.float32) @ first["w"] + first["b"]
+    x = np.asarray(obs, np.float32)
+    if self._normalizer is not None:
+      x = (x - self._normalizer[0]) / self._normalizer[1]
+    x = x @ first["w"] + first["b"]
     n = x.shape[-1]  # np.add.reduce: np.mean's Python wrapper costs more than the sum here
     centred = x - np.add.reduce(x, -1, keepdims=True) / n
     var = np.add.reduce(centred * centred, -1, keepdims=True) / n

@@ -89,30 +89,45 @@ def test_observe_writes_behaviour_log_prob(head, backend):
 
 
 @pytest.mark.parametrize("head,squash", [("gaussian", False), ("gaussian", True),
-                                         ("gaussian", "free_stddev"),
-                                         ("bang_bang", False), ("bang_off_bang", False),
+                                         ("gaussian", "free_stddev"), ("gaussian", "tonic"),
+                                         ("bang_bang", False), ("bang_bang", "tonic"), ("bang_off_bang", False),
                                          ("categorical:5", False)])
 def test_numpy_policy_matches_the_haiku_network(head, squash):
   """Same parameters (trained-looking: perturbed away from the near-zero head init), same
   distribution, at the real layer sizes and a 6-dimensional action; `squash`: SAC's
   tanh-squashed Gaussian, into bounds that differ per dimension; 'free_stddev': PPO's Gaussian,
-  one learned stddev per dimension."""
-  free = squash == "free_stddev"
+  one learned stddev per dimension; 'tonic': PPO as Tonic's, with an observation normaliser
+  (statistics away from the identity) and, for the Gaussian, a mean tanh-bounded into bounds
+  that differ per dimension."""
+  tonic = squash == "tonic"
+  free = squash in ("free_stddev", "tonic")
   squash = squash is True
   low, high = -np.ones(6), np.ones(6)
-  if squash:
+  if squash or tonic:
     low, high = low - np.arange(6), high + 0.5 * np.arange(6)
   networks = make_networks(low, high, 24, PolicyHead.parse(head), squash=squash,
-                           free_stddev=free)
+                           free_stddev=free, observation_normalizer=tonic, bounded_mean=tonic)
   params, _ = networks.init(jax.random.PRNGKey(3))
   leaves, tree = jax.tree_util.tree_flatten(params)
   keys = jax.random.split(jax.random.PRNGKey(4), len(leaves))
   params = jax.tree_util.tree_unflatten(tree, [
       x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys)])
+  if tonic:
+    rng = np.random.default_rng(5)
+    mean, std = rng.normal(size=24) * 3, rng.uniform(0.5, 3.0, 24)
+    params["observation_normalizer"] = {"count": np.float32(100), "mean": mean.astype(np.float32),
+                                        "mean_square": (mean ** 2 + std ** 2).astype(np.float32)}
+    if head == "gaussian":  # the mean reaches the tanh's saturation at some dimensions
+      params["mean"] = jax.tree_util.tree_map(lambda x: 5 * x, params["mean"])
   policy = NumpyPolicy(networks)
   policy.set_params(params)
   obs = np.random.default_rng(0).normal(size=(32, 24)).astype(np.float32)
+  if tonic:  # observations of the normaliser's scale
+    obs = obs * 2 + params["observation_normalizer"]["mean"]
   reference = networks.policy.apply(params, obs)
+  if tonic and head == "gaussian":
+    assert np.all((reference.mean >= low) & (reference.mean <= high))
+    assert np.abs(reference.mean - (low + high) / 2).max() > 0.9 * ((high - low) / 2).min()
   if head == "gaussian":
     mean, stddev = policy.outputs(obs)
     np.testing.assert_allclose(mean, reference.mean, rtol=1e-4, atol=1e-5)

@@ -188,3 +188,62 @@ def test_kl_early_stopping_freezes_the_policy_and_not_the_value_function():
                                rtol=1e-3)
   with pytest.raises(ValueError, match="kl_threshold"):
     PPOConfig(kl_threshold=-1.0)
+
+
+def test_the_observation_normaliser_takes_in_each_batch_after_its_epochs():
+  """With `ppo.normalize_observations`, the policy's and the value function's statistics after
+  two batches are the mean and mean square of every real (unpadded) observation of both,
+  each counted once; a batch trains with the statistics it was collected under (the loss of
+  the first epoch is as without a normaliser, which starts as the identity); no gradient
+  reaches them (their Adam moments stay 0)."""
+  import functools
+  from bangbang_acme.agents import ppo
+  from bangbang_acme.agents.base import SequenceBatch
+  from bangbang_acme.agents.ppo import learning
+  from bangbang_acme.agents.ppo.config import PPOConfig
+  from bangbang_acme.experiment import load_config
+  from bangbang_acme.networks import NORMALIZER, normalizer_std
+
+  def make(normalize):
+    return ppo.AGENT.make_networks(
+        load_config(None, ["network.policy_layer_sizes=[16]", "network.critic_layer_sizes=[16]",
+                           f"ppo.normalize_observations={str(normalize).lower()}"],
+                    agent="ppo", policy="gaussian"), -np.ones(2), np.ones(2), 3)
+
+  rng = np.random.default_rng(0)
+  def batch(mask):  # 4 items of 3 transitions and the bootstrap step; mask [4, 4]
+    mask = jnp.asarray(mask, jnp.float32)
+    obs = jnp.asarray(rng.normal([5.0, -2.0, 0.0], [3.0, 0.5, 1.0], (4, 4, 3)), jnp.float32)
+    return SequenceBatch(observation=obs, action=jnp.asarray(rng.uniform(-1, 1, (4, 4, 2))),
+                         reward=jnp.ones((4, 4)), discount=jnp.ones((4, 4)) * mask,
+                         log_prob=jnp.zeros((4, 4)), mask=mask)
+  first = batch(np.ones((4, 4)))
+  second = batch([[1, 1, 1, 1], [1, 1, 0, 0], [1, 0, 0, 0], [1, 1, 1, 1]])
+  config = PPOConfig(sequence_length=4, batch_size=4, num_minibatches=2, num_epochs=2)
+  results = {}
+  for normalize in (False, True):
+    networks = make(normalize)
+    optimizer = learning.make_optimizers(config)
+    state = learning.init_training_state(networks, config, optimizer, jax.random.PRNGKey(0))
+    step = jax.jit(functools.partial(learning.sgd_step, networks, config, optimizer))
+    state, metrics = step(state, first)
+    results[normalize] = metrics
+    state, _ = step(state, second)
+  np.testing.assert_allclose(results[True]["loss/critic"], results[False]["loss/critic"],
+                             rtol=1e-5)
+  # The observations trained on: each item's first T-1 steps where the mask is 1.
+  seen = np.concatenate([np.asarray(b.observation[:, :-1])[np.asarray(b.mask[:, :-1]) > 0]
+                         for b in (first, second)])
+  assert len(seen) == 12 + 3 + 2 + 1 + 3
+  for params in (state.policy_params, state.critic_params):
+    stats = jax.device_get(params[NORMALIZER])
+    assert float(stats["count"]) == len(seen)
+    np.testing.assert_allclose(stats["mean"], seen.mean(0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(stats["mean_square"], np.square(seen).mean(0), rtol=1e-5)
+    np.testing.assert_allclose(normalizer_std(stats["mean"], stats["mean_square"]),
+                               seen.std(0), rtol=1e-3)
+  adam = state.opt_state[1][0]
+  for moments in (adam.mu, adam.nu):
+    for part in ("policy", "critic"):
+      assert all(np.all(np.asarray(x) == 0)
+                 for x in jax.tree_util.tree_leaves(moments[part][NORMALIZER]))

@@ -27,7 +27,9 @@ class PPO(Agent):
     return networks.make_networks(
         action_minimum, action_maximum, observation_size, config.head,
         policy_layer_sizes=n.policy_layer_sizes, critic_layer_sizes=n.critic_layer_sizes,
-        init_scale=n.init_scale, min_scale=n.min_scale, state_value=True, free_stddev=True)
+        init_scale=n.init_scale, min_scale=n.min_scale, state_value=True, free_stddev=True,
+        observation_normalizer=self.section(config).normalize_observations,
+        bounded_mean=self.section(config).bounded_mean)
 
 
 AGENT = PPO()

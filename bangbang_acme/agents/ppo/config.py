@@ -37,6 +37,14 @@ class PPOConfig:
   # Stop the policy's updates on a batch once a minibatch's approximate KL(μ || π), measured
   # before its step, exceeds this (that step is not taken); 0 turns it off.
   kl_threshold: float = 0.0
+  # Tonic's PPO (the paper's) has both; SB3's PPO neither. The normaliser: both networks see
+  # (obs - mean) / std, running statistics over every observation trained on, updated after
+  # each batch's epochs (so a batch's behaviour log-probabilities are the trained policy's);
+  # they travel in the parameters (networks.NORMALIZER). bounded_mean: the Gaussian's mean is
+  # tanh-bounded into the action bounds (Tonic's loc activation); unbounded, it may leave them
+  # and the environment clips.
+  normalize_observations: bool = False
+  bounded_mean: bool = False
   # The queue holds this many batches of items before the actors wait (on-policy: each item
   # is sampled once, in the order written).
   queue_batches: int = 4

@@ -15,7 +15,7 @@ import optax
 
 from bangbang_acme.agents.ppo import losses
 from bangbang_acme.agents.ppo.config import PPOConfig
-from bangbang_acme.networks import Networks
+from bangbang_acme.networks import Networks, update_normalizer
 
 
 class TrainingState(NamedTuple):
@@ -111,8 +111,11 @@ def sgd_step(networks: Networks, config: PPOConfig, optimizer, state: TrainingSt
   metrics["policy/final_approx_kl"] = last_kl
   metrics["q/mean"] = losses.masked_mean(data["value"], data["mask"])
   metrics["q/target_mean"] = losses.masked_mean(data["target"], data["mask"])
-  return TrainingState(params["policy"], params["critic"], opt_state, key,
-                       state.steps + 1), metrics
+  # The observation normaliser (if the networks have one) takes in this batch's observations
+  # after its epochs, as Tonic's: the next batch is collected, and trained, with the new one.
+  policy_params, critic_params = (
+      update_normalizer(params[k], data["observation"], data["mask"]) for k in ("policy", "critic"))
+  return TrainingState(policy_params, critic_params, opt_state, key, state.steps + 1), metrics
 
 
 def _keep_policy_moments(new, old, train_policy):
