@@ -5,6 +5,8 @@ The only module besides `distributed` and the builder that imports Reverb, Tenso
 from __future__ import annotations
 
 import collections
+import queue
+import threading
 import time
 from typing import Callable, Optional
 
@@ -224,12 +226,20 @@ class QueueIterator:
   thread) once held such a finished batch and never handed it on: a local PPO run on
   finger:spin hung at its 250th batch with every item of the queue sampled (the server's
   insert and sample counts both 16000) and the learner waiting. Each item is taken once, in
-  the queue's order; a batch asks for exactly its own items."""
+  the queue's order; a batch asks for exactly its own items.
 
-  def __init__(self, server_address: str, batch_size: int, table: str):
+  Reverb's sampler waits for items without a timeout, and goes on waiting when the server is
+  gone (killed, or its machine lost). So it samples in a thread while this one asks the server
+  for its info every `check_seconds`; a server that does not answer within that is an error
+  that says so, and the sampler is cancelled (as it is when the wait is interrupted)."""
+
+  def __init__(self, server_address: str, batch_size: int, table: str,
+               check_seconds: float = 30.0):
     self._client = reverb.Client(server_address)
+    self._address = server_address
     self._table = table
     self._batch_size = batch_size
+    self._check_seconds = check_seconds
     self._signature = None
 
   def __iter__(self):
@@ -238,12 +248,46 @@ class QueueIterator:
   def close(self):
     self._client = None
 
+  def _check_server(self):
+    try:
+      return self._client.server_info(timeout=max(1, int(round(self._check_seconds))))
+    except Exception as e:  # DeadlineExceededError, or a connection error
+      raise RuntimeError(
+          f"the replay server at {self._address} did not answer within "
+          f"{self._check_seconds:g} s while the learner waited for table {self._table!r}'s next "
+          f"{self._batch_size} items ({type(e).__name__}: {e}): it has stopped or is "
+          "unreachable. Restart the run with --resume; it continues from its last checkpoint."
+      ) from None
+
   def __next__(self) -> SequenceBatch:
     if self._signature is None:
-      self._signature = self._client.server_info()[self._table].signature
-    items = [tree.unflatten_as(self._signature, sample.data)
-             for sample in self._client.sample(self._table, self._batch_size,
-                                               emit_timesteps=False)]
+      self._signature = self._check_server()[self._table].signature
+    # reverb.Client.sample makes this sampler too, but keeps it out of reach: this one can be
+    # cancelled (Close) when the wait ends without the batch.
+    sampler = self._client._client.NewSampler(self._table, self._batch_size, 1)
+    result = queue.Queue(maxsize=1)
+
+    def take():
+      try:
+        result.put([sampler.GetNextTrajectory() for _ in range(self._batch_size)])
+      except BaseException as e:  # cancelled, or the server's error: handed to the caller
+        result.put(e)
+
+    threading.Thread(target=take, name="queue-sampler", daemon=True).start()
+    samples = None
+    try:
+      while samples is None:
+        try:
+          samples = result.get(timeout=self._check_seconds)
+        except queue.Empty:
+          self._check_server()
+    finally:
+      if samples is None:
+        sampler.Close()
+    if isinstance(samples, BaseException):
+      raise samples
+    # Each sample: key, probability, table size, priority, then the item's flat columns.
+    items = [tree.unflatten_as(self._signature, list(sample[4:])) for sample in samples]
     return _to_batch(_Sample(tree.map_structure(lambda *x: np.stack(x), *items)))
 
 

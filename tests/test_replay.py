@@ -231,3 +231,54 @@ def test_the_on_policy_queue_gives_each_item_once_in_order_and_takes_none_ahead(
     assert np.all(batches[0].mask == 1.0)
   finally:
     server.stop()
+
+
+_QUEUE_SERVER = """
+import sys, time, reverb
+from bangbang_acme import builder
+from bangbang_acme.experiment import load_config
+config = load_config("configs/smoke.toml", sys.argv[1:])
+server = reverb.Server(builder.make_tables(config, builder.make_env(config)), port=None)
+print(server.port, flush=True)
+time.sleep(600)
+"""
+
+
+def test_the_on_policy_queue_says_when_its_server_is_gone_instead_of_waiting_forever():
+  """Reverb's sampler waits on in a queue whose server was killed; the learner's iterator must
+  not (a distributed PPO learner would hang with its replay node gone): it raises an error
+  that names the server within about its check interval, and cancels its sampler."""
+  import os
+  import subprocess
+  import sys
+  import time
+  overrides = ["agent=ppo", "ppo.batch_size=4", "ppo.sequence_length=5"]
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  server = subprocess.Popen([sys.executable, "-c", _QUEUE_SERVER, *overrides], cwd=root,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+  try:
+    address = f"localhost:{int(server.stdout.readline())}"
+    config = load_config("configs/smoke.toml", overrides)
+    iterator = replay.QueueIterator(address, 4, builder.table_name(config), check_seconds=1.0)
+    errors = []
+
+    def take():
+      try:
+        next(iterator)
+      except Exception as e:
+        errors.append((e, time.monotonic()))
+
+    thread = threading.Thread(target=take, daemon=True)
+    thread.start()
+    time.sleep(3.0)  # waiting for items that never come: the server answers, no error
+    assert thread.is_alive() and not errors
+    server.kill()
+    killed = time.monotonic()
+    thread.join(30)
+    assert not thread.is_alive(), "the iterator still waits on a killed server"
+    (error, when), = errors
+    assert isinstance(error, RuntimeError) and address in str(error)
+    assert "--resume" in str(error) and when - killed < 10
+  finally:
+    server.kill()
+    server.wait()
