@@ -12,7 +12,8 @@ class Algorithms(learning_curves._CurveStudy):
   `PPO_BUDGET_FACTOR` times it (each env step is used for one batch of epochs only, where the
   off-policy learners replay it: PPO's usual dm_control budgets are several times theirs).
   PPO's networks and update scheme are the paper's PPO library's (Tonic: 64-64, 80 full-batch
-  iterations of 4096 transitions, KL early stop at 0.015, λ 0.97; `AGENT_OVERRIDES`)."""
+  iterations of 4096 transitions, KL early stop at 0.015, λ 0.97, an observation normaliser, a
+  tanh-bounded Gaussian mean), its Gaussian starting at stddev 1 (`AGENT_OVERRIDES`)."""
   name = "algorithms"
   doc = "PPO, SAC and MPO per policy head: evaluation return (greedy), mean ± std over seeds"
   tasks = ("cartpole:swingup", "finger:spin", "walker:walk")
@@ -26,7 +27,8 @@ class Algorithms(learning_curves._CurveStudy):
       "ppo": ("agent=ppo", "network.policy_layer_sizes=[64,64]",
               "network.critic_layer_sizes=[64,64]", "ppo.batch_size=64",
               "ppo.num_minibatches=1", "ppo.num_epochs=80", "ppo.gae_lambda=0.97",
-              "ppo.kl_threshold=0.015"),
+              "ppo.kl_threshold=0.015", "ppo.normalize_observations=true",
+              "ppo.bounded_mean=true", "network.init_scale=1.0"),
       "sac": ("agent=sac",),
       "mpo": (),
   }
