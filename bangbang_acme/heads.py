@@ -179,8 +179,7 @@ class CategoricalHead(PolicyHead):
     logits = logits.reshape(logits.shape[:-1] + (num_dims, self.num_atoms))
     return distributions.FactorisedCategorical(logits, jnp.asarray(atoms))
 
-  def numpy_outputs(self, x, layers, atoms, *, init_scale: float, min_scale: float,
-                    mean_bounds=None):
+  def numpy_outputs(self, x, layers, atoms, *, init_scale: float, min_scale: float):
     (layer,) = layers
     logits = x @ layer["w"] + layer["b"]
     return logits.reshape(logits.shape[:-1] + atoms.shape)

@@ -110,13 +110,15 @@ def normalizer_std(mean, mean_square, xp=np):
   return xp.maximum(xp.sqrt(xp.maximum(mean_square - xp.square(mean), 0.0)), _NORMALIZER_MIN_STD)
 
 
-def update_normalizer(params: dict, observations, mask) -> dict:
-  """`params` with the normaliser's statistics extended by `observations` [N, O] where `mask`
-  [N] is 1: the mean and mean square over every observation seen so far, each weighted once.
-  Params without a normaliser come back as they are."""
-  if NORMALIZER not in params:
-    return params
-  old = params[NORMALIZER]
+def update_normalizer(trees: tuple, observations, mask) -> tuple:
+  """`trees` (each network's parameters) with the normaliser's statistics extended by
+  `observations` [N, O] where `mask` [N] is 1: the mean and mean square over every observation
+  seen so far, each weighted once. Computed once, from the first tree's statistics (every
+  network holds the same), and set in each tree that has a normaliser; the others come back
+  as they are."""
+  old = next((t[NORMALIZER] for t in trees if NORMALIZER in t), None)
+  if old is None:
+    return tuple(trees)
   new_count = jnp.sum(mask)
   total = old["count"] + new_count
   w_old = old["count"] / jnp.maximum(total, 1.0)
@@ -125,8 +127,9 @@ def update_normalizer(params: dict, observations, mask) -> dict:
   stats = {"count": total,
            "mean": w_old * old["mean"] + w_new * batch_mean(observations),
            "mean_square": w_old * old["mean_square"] + w_new * batch_mean(jnp.square(observations))}
-  return {**params, NORMALIZER: jax.tree_util.tree_map(
-      lambda n, o: jnp.where(new_count > 0, n, o).astype(o.dtype), stats, old)}
+  stats = jax.tree_util.tree_map(
+      lambda n, o: jnp.where(new_count > 0, n, o).astype(o.dtype), stats, old)
+  return tuple({**t, NORMALIZER: stats} if NORMALIZER in t else t for t in trees)
 
 
 _DEFAULTS = NetworkConfig()  # the one place network defaults live

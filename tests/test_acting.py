@@ -90,8 +90,8 @@ def test_observe_writes_behaviour_log_prob(head, backend):
 
 @pytest.mark.parametrize("head,squash", [("gaussian", False), ("gaussian", True),
                                          ("gaussian", "free_stddev"), ("gaussian", "tonic"),
-                                         ("bang_bang", False), ("bang_bang", "tonic"), ("bang_off_bang", False),
-                                         ("categorical:5", False)])
+                                         ("bang_bang", False), ("bang_bang", "tonic"),
+                                         ("bang_off_bang", False), ("categorical:5", False)])
 def test_numpy_policy_matches_the_haiku_network(head, squash):
   """Same parameters (trained-looking: perturbed away from the near-zero head init), same
   distribution, at the real layer sizes and a 6-dimensional action; `squash`: SAC's

@@ -113,8 +113,8 @@ def sgd_step(networks: Networks, config: PPOConfig, optimizer, state: TrainingSt
   metrics["q/target_mean"] = losses.masked_mean(data["target"], data["mask"])
   # The observation normaliser (if the networks have one) takes in this batch's observations
   # after its epochs, as Tonic's: the next batch is collected, and trained, with the new one.
-  policy_params, critic_params = (
-      update_normalizer(params[k], data["observation"], data["mask"]) for k in ("policy", "critic"))
+  policy_params, critic_params = update_normalizer(
+      (params["policy"], params["critic"]), data["observation"], data["mask"])
   return TrainingState(policy_params, critic_params, opt_state, key, state.steps + 1), metrics
 
 
