@@ -185,9 +185,33 @@ def test_until_starts_only_the_runs_expected_to_end_in_time(tmp_path, monkeypatc
   unknown = [(base.RunSpec("acrobot:swingup", "gaussian", 0), 1000)]
   base.train(unknown, options, lines.append)
   assert started == [] and "no rate known" in lines[-1]
+  # A rate known only from the idle probe is scaled by the share of the machine free now.
+  from bangbang_acme.studies import progress
+  monkeypatch.setattr(progress, "probed_rates", lambda: {("finger:spin", "gaussian"): 100.0})
+  monkeypatch.setattr(progress, "machine_share", lambda: 0.5)
+  probed = [(base.RunSpec("finger:spin", "gaussian", 0), 40_000)]  # 400 s idle, 800 s at 1/2
+  base.train(probed, options, lines.append)
+  assert started == [] and lines[-1].startswith(
+      "not starting finger_spin-gaussian-base-s0: about 13 min at 50 env steps/s (the idle "
+      "probe's rate × 0.50"), lines[-1]
+  monkeypatch.setattr(progress, "machine_share", lambda: 1.0)
+  with pytest.raises(RuntimeError, match="runs failed"):
+    base.train(probed, options, lines.append)
+  assert started == [probed[0][0].key]
   assert 0 < parse_until("06:20") - time.time() <= 24 * 3600
   with pytest.raises(Exception, match="is not a time"):
     parse_until("6h")
+
+
+def test_the_free_share_of_the_machine_reads_proc_stat(tmp_path):
+  from bangbang_acme.studies import progress
+  #                 user nice system idle iowait ...
+  before, after = "cpu  100 0 100 800 0 0 0", "cpu  250 50 100 900 0 0 0"
+  assert progress.cpu_busy(before, after) == pytest.approx(2 / 3)  # 200 of 300 jiffies busy
+  assert progress.cpu_busy(before, before) == 0.0
+  assert progress.machine_share(0.0, str(tmp_path / "no-such-file")) == 1.0
+  share = progress.machine_share(0.2)  # this machine's own, whatever else runs
+  assert 0.5 <= share <= 1.0
 
 
 def test_a_committed_folder_that_is_not_there_is_a_clear_error(tmp_path):

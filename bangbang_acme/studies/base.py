@@ -192,12 +192,19 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
 
   def fits(spec, budget) -> bool:  # rates read again at each start: the runs just ended count
     measured = progress.measured_rates(options, specs_and_budgets, committed)
-    rate = progress.task_rate(progress.cost_key(options, spec, budget), measured, probed)
+    key = progress.cost_key(options, spec, budget)
+    rate, note = progress.task_rate(key, measured, probed), ""
+    if rate and progress.task_rate(key, measured, {}) is None:
+      # An idle machine's probe: what else runs now slows this run (measured rates already
+      # hold the load they ran under). 2026-12-17: a cheetah run started on the probe's 64 min
+      # with 97 left ran at a fifth of it beside three other processes and was cut.
+      share = progress.machine_share()
+      rate, note = rate * share, f" (the idle probe's rate × {share:.2f}, the share free now)"
     seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
     if seconds is not None and seconds <= left:
       return True
     log(f"not starting {spec.key}: " + (f"about {seconds / 60:.0f} min at {rate:.0f} env steps/s"
-        if seconds is not None else "no rate known (train one of its task without --until)")
+        + note if seconds is not None else "no rate known (train one of its task without --until)")
         + f", {max(0.0, left) / 60:.0f} min left before --until")
     return False
   return fits

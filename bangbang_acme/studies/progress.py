@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from typing import Optional
 
 import numpy as np
@@ -174,6 +175,29 @@ def label(key: tuple) -> str:
   """'walker:walk' for MPO (every study's agent but algorithms'), 'walker:walk PPO' else."""
   task, agent = key
   return task if agent == REFERENCE else f"{task} {agent.upper()}"
+
+
+def cpu_busy(before: str, after: str) -> float:
+  """The busy fraction of all cores between two readings of /proc/stat's first ("cpu") line."""
+  first, second = ([int(v) for v in line.split()[1:]] for line in (before, after))
+  delta = [b - a for a, b in zip(first, second)]
+  idle = delta[3] + (delta[4] if len(delta) > 4 else 0)  # idle + iowait
+  return min(1.0, max(0.0, 1.0 - idle / sum(delta))) if sum(delta) > 0 else 0.0
+
+
+def machine_share(seconds: float = 2.0, stat: str = "/proc/stat") -> float:
+  """The share of this machine a new run can expect, from what the rest of it uses now (over
+  `seconds`): 1 when idle, 1/2 beside one process that keeps every core busy (the scheduler
+  shares the cores fairly between sessions). 1 where /proc/stat is not there."""
+  try:
+    with open(stat) as f:
+      before = f.readline()
+    time.sleep(seconds)
+    with open(stat) as f:
+      after = f.readline()
+    return 1.0 / (1.0 + cpu_busy(before, after))
+  except (OSError, ValueError, IndexError):
+    return 1.0
 
 
 def seconds_left(options: Options, spec, budget: int, rate: Optional[float]) -> Optional[float]:
