@@ -243,6 +243,16 @@ def differences(a: ExperimentConfig, b: ExperimentConfig, ignore: Sequence[str] 
           if key not in ignore and fa.get(key) != fb.get(key)]
 
 
+def trains_the_same(a: ExperimentConfig, b: ExperimentConfig) -> bool:
+  """Whether `a` and `b` train the same run: equal but for the sections of agents neither
+  trains (an MPO run's [ppo] section holds defaults it never reads, and a later change of
+  those defaults does not make it another run)."""
+  unused = set(agents.NAMES) - {a.agent, b.agent}
+  fa, fb = _flat(a.to_dict()), _flat(b.to_dict())
+  return all(fa.get(key) == fb.get(key) for key in set(fa) | set(fb)
+             if key.split(".", 1)[0] not in unused)
+
+
 def save_config(config: ExperimentConfig, path: str):
   atomic_write(path, json.dumps(config.to_dict(), indent=2, sort_keys=True))
 

@@ -60,9 +60,20 @@ def test_committed_runs_are_done_on_a_machine_without_them(out, tmp_path):
     config["mpo"]["num_samples"] += 1
     with open(path, "w") as f:
       json.dump(config, f)
+  # An agent's section that the run does not train with (a default changed since) is no
+  # difference: this MPO run is still done.
+  bang_bang = base.RunSpec("cartpole:swingup", "bang_bang", 0).key
+  for name in ("heads", "histograms"):
+    path = os.path.join(committed, name, "runs", bang_bang, "config.json")
+    with open(path) as f:
+      config = json.load(f)
+    config["ppo"]["kl_threshold"] += 1
+    with open(path, "w") as f:
+      json.dump(config, f)
   status = study("heads", *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed,
                  "--status")
   assert "2/3 runs done" in status.stdout and f"{gaussian:<52} missing" in status.stdout
+  assert f"{bang_bang:<52} done (committed)" in status.stdout
 
 
 def test_a_curves_study_takes_committed_runs_from_another_studys_folder(out, tmp_path):

@@ -10,6 +10,7 @@ import json
 import os
 
 from bangbang_acme import runs
+from bangbang_acme.experiment import trains_the_same
 from bangbang_acme.run_dir import atomic_write
 from bangbang_acme.studies.base import Options, RunSpec, run_config, run_dir
 
@@ -105,7 +106,7 @@ def committed_runs(options: Options, name: str, specs_and_budgets, shared: bool 
         saved = runs.read_config(data_dir(folder, spec))
       except (FileNotFoundError, ValueError):
         continue
-      if saved == run_config(spec, options, budget):
+      if trains_the_same(saved, run_config(spec, options, budget)):
         found[spec.key] = dict(entry, folder=folder)
   return found
 
