@@ -53,23 +53,19 @@ def test_committed_runs_are_done_on_a_machine_without_them(out, tmp_path):
   status = study("heads", *SMOKE, "--num_env_steps", "500", "--out", new, "--runs_dir", empty,
                  "--committed", committed, "--status")
   assert "0/3 runs done" in status.stdout
-  for name in ("heads", "histograms"):  # heads would take the run from either
-    path = os.path.join(committed, name, "runs", gaussian, "config.json")
-    with open(path) as f:
-      config = json.load(f)
-    config["mpo"]["num_samples"] += 1
-    with open(path, "w") as f:
-      json.dump(config, f)
+  def change(key, section, name_):  # in both folders: heads would take the run from either
+    for name in ("heads", "histograms"):
+      path = os.path.join(committed, name, "runs", key, "config.json")
+      with open(path) as f:
+        config = json.load(f)
+      config[section][name_] += 1
+      with open(path, "w") as f:
+        json.dump(config, f)
+  change(gaussian, "mpo", "num_samples")
   # An agent's section that the run does not train with (a default changed since) is no
   # difference: this MPO run is still done.
   bang_bang = base.RunSpec("cartpole:swingup", "bang_bang", 0).key
-  for name in ("heads", "histograms"):
-    path = os.path.join(committed, name, "runs", bang_bang, "config.json")
-    with open(path) as f:
-      config = json.load(f)
-    config["ppo"]["kl_threshold"] += 1
-    with open(path, "w") as f:
-      json.dump(config, f)
+  change(bang_bang, "ppo", "kl_threshold")
   status = study("heads", *SMOKE, "--out", new, "--runs_dir", empty, "--committed", committed,
                  "--status")
   assert "2/3 runs done" in status.stdout and f"{gaussian:<52} missing" in status.stdout
