@@ -18,11 +18,11 @@ train-local: setup
 	.venv/bin/bangbang-train --config configs/cartpole_swingup.toml $(ARGS)
 
 ## The default suite (under 10 minutes on 2 cores): everything but the tests marked slow.
+## CI runs exactly this.
 test: setup
 	$(PY) -m pytest -q tests $(PYTEST_ARGS)
 
 ## Also the slow tests (more fault paths of the program, study smokes, the start-up sweep).
-## CI runs exactly this.
 test-all: setup
 	$(PY) -m pytest -q tests --runslow $(PYTEST_ARGS)
 

@@ -10,7 +10,7 @@ import sys
 import pytest
 
 
-@pytest.mark.slow  # ~40 s (two training runs and four --report calls); CI runs it (make test-all)
+@pytest.mark.slow  # ~40 s (two training runs and four --report calls); make test-all runs it
 def test_smoke_writes_runs_evaluations_and_figure(tmp_path):
   out = tmp_path / "bench"
   # The single-process runner, which evaluates the sampled policy too when asked.

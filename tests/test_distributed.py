@@ -209,7 +209,7 @@ def test_ctrl_c_then_actor_killed_then_resume(tmp_path, start):
   assert checkpoint.load(newest).meta["learner_steps"] >= saved_steps
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path, start):
   run_dir = str(tmp_path / "run")
   process = start(run_dir, "--num_env_steps", "1000000")
@@ -220,7 +220,7 @@ def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path, start):
   wait_for(lambda: not alive(pids.values()), 30, "orphaned nodes to stop")
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_sigterm_with_closed_pipes_then_a_corrupt_replay_checkpoint(tmp_path, start):
   """A supervisor's SIGTERM after the launcher's stdout and stderr have gone (a dead `tee`):
   exit 0 within 10 s, final checkpoints, every node exit 0. Then a corrupt replay checkpoint:
@@ -267,7 +267,7 @@ def fill(directory):
       pass
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_full_disk_is_reported_and_resume_says_what_it_starts_from(tmpfs, start):
   small_disk = tmpfs("96m")
   run_dir = str(small_disk / "run")
@@ -345,7 +345,7 @@ def test_ctrl_c_start_up_sweep(tmp_path):
     ("sac", "bang_bang", 2000, ("loss/temperature", "policy/target_entropy"), ".log_alpha"),
     # PPO: 4000 steps, more than its queue and the dataset's prefetch hold (~1500 with the
     # smoke config), so that the actors must wait for the learner to train: with 2000 a
-    # loaded machine finished before the learner's first step had compiled. ~2 min; CI runs it.
+    # loaded machine finished before the learner's first step had compiled. ~2 min; make test-all runs it.
     pytest.param("ppo", "gaussian", 4000, ("policy/clip_fraction", "policy/approx_kl"),
                  ".opt_state", marks=pytest.mark.slow),
 ])

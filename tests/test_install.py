@@ -87,7 +87,7 @@ def test_setup_declares_what_the_package_and_tests_import():
           f"{path} imports {name}, which setup.py does not declare")
 
 
-@pytest.mark.slow  # ~2 min (a fresh venv from the pip cache); CI runs it (make test-all)
+@pytest.mark.slow  # ~2 min (a fresh venv from the pip cache); make test-all runs it
 def test_pip_install_of_the_studies_extra_runs_a_study_smoke(tmp_path):
   """scripts/check_install.sh: the stack from the lock, then `pip install .[studies]` resolved
   as setup.py declares it, then a study smoke from that install (not this checkout)."""

@@ -27,7 +27,7 @@ def rows(path):
     return list(csv.DictReader(f))
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_run_resume_and_corrupt_checkpoint(tmp_path):
   run_dir = str(tmp_path / "run")
   out = run("--run_dir", run_dir, "--num_env_steps", "2000")
@@ -111,7 +111,7 @@ def test_run_resume_and_corrupt_checkpoint(tmp_path):
   assert out.returncode == 2 and "no checkpoint in" in out.stderr and "Traceback" not in out.stderr
 
 
-@pytest.mark.slow  # ~40 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~40 s; make test-all runs it
 def test_sac_ctrl_c_then_resume(tmp_path, interrupted):
   """`bangbang-train --agent sac`: a SIGINT mid-run stops it cleanly with its checkpoint, and
   `--resume` continues the SAC learner from it."""

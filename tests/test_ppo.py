@@ -79,7 +79,7 @@ def _on_policy_batch(networks, params, reward_fn, key, batch_size=64, obs_size=3
       log_prob=zeros.at[:, 0].set(policy.log_prob(action)), mask=zeros.at[:, 0].set(1.0))
 
 
-@pytest.mark.slow  # ~20 s for both; CI runs it (make test-all)
+@pytest.mark.slow  # ~20 s for both; make test-all runs it
 @pytest.mark.parametrize("head_name, best", [("gaussian", [0.5, -0.3]), ("bang_bang", [1., -1.])])
 def test_ppo_learns_a_one_step_bandit(head_name, best):
   """Gaussian: reward -Σ(a - a*)² peaks inside the bounds; bang-bang: a·(1, -1) is best at the

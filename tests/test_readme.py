@@ -1,5 +1,5 @@
 """The README's quick start has exactly two commands, both Makefile targets, and CI runs the
-test one with the slow tests (`make test-all`, which the README names)."""
+test one (`make test`); the README names `make test-all` for the slow tests."""
 import os
 import re
 
@@ -22,7 +22,7 @@ def test_quick_start_commands_exist_and_ci_runs_the_test_command():
   assert "bangbang-launch" in train and "--num_actors 2" in train  # the distributed program
   ci = [line.strip() for line in read(".ci/run").splitlines()
         if line.strip() and not line.startswith("#")]
-  assert "make test-all" in ci and "`make test-all`" in quick_start
+  assert "make test" in ci and "make test-all" not in ci and "`make test-all`" in quick_start
   test_all = read("Makefile").split("\ntest-all:", 1)[1].split("\n\n", 1)[0]
   assert "pytest" in test_all and "--runslow" in test_all
 

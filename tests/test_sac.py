@@ -94,7 +94,7 @@ def _bandit_batch(head, reward_fn, key, batch_size=64, obs_size=3, dims=2):
       log_prob=zeros, mask=zeros.at[:, 0].set(1.0))
 
 
-@pytest.mark.slow  # ~15 s for both; CI runs it (make test-all)
+@pytest.mark.slow  # ~15 s for both; make test-all runs it
 @pytest.mark.parametrize("head_name, best", [("gaussian", [0.5, -0.3]), ("bang_bang", [1., -1.])])
 def test_sac_learns_a_one_step_bandit(head_name, best):
   """Gaussian: reward -Σ(a - a*)² peaks inside the bounds at a* = (0.5, -0.3); bang-bang:

@@ -75,7 +75,7 @@ def test_histograms_smoke(out):
   assert "share within 0.1 of a bound" in table and "at the bounds?" in table
 
 
-@pytest.mark.slow  # ~20 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~20 s; make test-all runs it
 def test_disturbances_smoke(out):
   study("disturbances", *SMOKE, "--out", out, "--episodes", "2")
   directory, results, table = outputs(out, "disturbances")
@@ -127,7 +127,7 @@ def test_physics_transfer_smoke(out):
   assert_redraws(directory, "physics_transfer", table)
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_penalties_smoke(out):
   study("penalties", *SMOKE, "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "penalties")
@@ -149,7 +149,7 @@ def test_penalties_smoke(out):
   assert_redraws(directory, "penalties", table)
 
 
-@pytest.mark.slow  # ~40 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~40 s; make test-all runs it
 def test_physics_trains_under_each_perturbed_model(out):
   """The paper's experiment: runs trained on each perturbed cartpole, beside the nominal run
   (the heads study's), each run's config naming its model; --report redraws it."""
@@ -167,7 +167,7 @@ def test_physics_trains_under_each_perturbed_model(out):
   study("physics", "--report", "--out", out)
 
 
-@pytest.mark.slow  # ~45 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~45 s; make test-all runs it
 def test_algorithms_trains_each_agent_per_head_and_reuses_mpo_heads_runs(out):
   """PPO, SAC and MPO x Gaussian and bang-bang: each run's config names its agent, MPO's runs
   are the heads study's (the same directories), PPO's budget is 5x the protocol's unless a
@@ -189,7 +189,7 @@ def test_algorithms_trains_each_agent_per_head_and_reuses_mpo_heads_runs(out):
   study("algorithms", "--report", "--out", out)
 
 
-@pytest.mark.slow  # ~20 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~20 s; make test-all runs it
 def test_sparse_smoke(out):
   study("sparse", *SMOKE, "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "sparse")
@@ -204,7 +204,7 @@ def test_sparse_smoke(out):
   assert final == int(final) and 0 <= final <= 1000
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_pendulum_smoke(out):
   study("pendulum", "--smoke", "--heads", "bang_bang", "--out", out)
   directory, results, table = outputs(out, "pendulum")
@@ -233,7 +233,7 @@ def test_pendulum_smoke(out):
   assert "| ME | value iteration |" in table
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_pointmass_smoke(out):
   from bangbang_acme.environments import pointmass
   study("pointmass", "--smoke", "--heads", "bang_bang", "--out", out)
@@ -339,7 +339,7 @@ def test_video(out, tmp_path):
   assert missing.returncode == 2 and "not a run directory" in missing.stderr
 
 
-@pytest.mark.slow  # ~30-60 s; CI runs it (make test-all)
+@pytest.mark.slow  # ~30-60 s; make test-all runs it
 def test_interrupted_study_continues(out, interrupted):
   """Ctrl-C during training: exit 130 and the run's checkpoint; the same command again resumes
   that run (it does not start over) and finishes the study."""
@@ -357,7 +357,7 @@ def test_interrupted_study_continues(out, interrupted):
   assert runs.is_complete(directory)
 
 
-@pytest.mark.slow  # ~1 min; CI runs it (make test-all)
+@pytest.mark.slow  # ~1 min; make test-all runs it
 def test_a_sigint_to_a_parallel_study_alone_stops_its_runs(tmp_path, interrupted):
   """`kill -INT` of a study with --parallel 2 (its runs are processes of their own, and only the
   study gets the signal): the study forwards it, both runs stop with a checkpoint, exit 130;

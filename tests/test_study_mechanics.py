@@ -115,7 +115,7 @@ def test_curves_of_runs_evaluated_on_different_steps(tmp_path):
   np.testing.assert_allclose(returns, [[1.0, 1.5, 2.0], [5.0, 10.0, 15.0]])
 
 
-@pytest.mark.slow  # ~1-2 min; CI runs it (make test-all)
+@pytest.mark.slow  # ~1-2 min; make test-all runs it
 def test_cluster_scale_tasks_smoke(tmp_path):
   """humanoid:walk and dog:walk are one flag away: the protocol's cluster-scale budgets, here in
   smoke mode (tiny networks, 250 steps), through the study command with real MuJoCo."""
