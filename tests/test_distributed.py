@@ -345,7 +345,8 @@ def test_ctrl_c_start_up_sweep(tmp_path):
     ("sac", "bang_bang", 2000, ("loss/temperature", "policy/target_entropy"), ".log_alpha"),
     # PPO: 4000 steps, more than its queue and the dataset's prefetch hold (~1500 with the
     # smoke config), so that the actors must wait for the learner to train: with 2000 a
-    # loaded machine finished before the learner's first step had compiled. ~2 min; make test-all runs it.
+    # loaded machine finished before the learner's first step had compiled. ~2 min; make
+    # test-all runs it.
     pytest.param("ppo", "gaussian", 4000, ("policy/clip_fraction", "policy/approx_kl"),
                  ".opt_state", marks=pytest.mark.slow),
 ])

@@ -194,13 +194,15 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
     measured = progress.measured_rates(options, specs_and_budgets, committed)
     key = progress.cost_key(options, spec, budget)
     rate, note = progress.task_rate(key, measured, probed), ""
-    if rate and progress.task_rate(key, measured, {}) is None:
-      # An idle machine's probe: what else runs now slows this run (measured rates already
-      # hold the load they ran under). 2026-12-17: a cheetah run started on the probe's 64 min
-      # with 97 left ran at a fifth of it beside three other processes and was cut.
-      share = progress.machine_share()
-      rate, note = rate * share, f" (the idle probe's rate × {share:.2f}, the share free now)"
     seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
+    if seconds is not None and seconds <= left and progress.task_rate(key, measured, {}) is None:
+      # An idle machine's probe: what else runs now slows this run (measured rates already
+      # hold the load they ran under), so the share free now is measured (2 s) where the idle
+      # rate would fit. 2026-12-17: a cheetah run started on the probe's 64 min with 97 left
+      # ran at a fifth of it beside three other processes and was cut.
+      share = progress.machine_share()
+      rate, seconds = rate * share, seconds / share
+      note = f" (the idle probe's rate × {share:.2f}, the share free now)"
     if seconds is not None and seconds <= left:
       return True
     log(f"not starting {spec.key}: " + (f"about {seconds / 60:.0f} min at {rate:.0f} env steps/s"
