@@ -39,6 +39,21 @@ study() {  # study NAME ARGS...: the study command from the snapshot
 
 running() { [ -f "$SWEEP/pid" ] && kill -0 "$(cat "$SWEEP/pid")" 2>/dev/null; }
 
+until_time() {  # until_time TIME: as --until reads it (HH:MM is its next occurrence), absolute
+  local t
+  # The forms --until takes; `date -d` alone reads more (`6h` is 06:00 in military zone H).
+  if ! [[ $1 =~ ^[0-9]{1,2}:[0-9]{2}$|^[0-9]{4}-[0-9]{2}-[0-9]{2}[T\ ][0-9]{2}:[0-9]{2}(:[0-9]{2})?$ ]] \
+      || ! t=$(date -d "$1" +%s 2>/dev/null); then
+    echo "sweep: BBA_SWEEP_UNTIL=$1 is not a time: give HH:MM (e.g. 06:20) or an ISO date and" \
+      "time (e.g. 2026-12-17T06:20)" >&2
+    return 1
+  fi
+  # `date -d 00:30` is today's 00:30, past once the clock has gone by it: a sweep started at
+  # 21:58 with BBA_SWEEP_UNTIL=00:30 started no run (2026-12-19). Past midnight is tomorrow's.
+  if [[ $1 =~ ^[0-9]{1,2}:[0-9]{2}$ ]] && [ "$t" -le "$(date +%s)" ]; then t=$((t + 86400)); fi
+  date -d "@$t" +%FT%T
+}
+
 case "${1:-}" in
   start)
     if running; then echo "sweep: already running (pid $(cat "$SWEEP/pid"))"; exit 0; fi
@@ -51,7 +66,7 @@ case "${1:-}" in
     (cd "$SWEEP/src" && BBA_VENV="$SWEEP/venv" bash scripts/setup_env.sh)
     echo "$commit" > "$SWEEP/commit"
     if [ -n "${BBA_SWEEP_UNTIL:-}" ]; then  # one absolute time for every study of the sweep
-      BBA_SWEEP_UNTIL=$(date -d "$BBA_SWEEP_UNTIL" +%FT%T); export BBA_SWEEP_UNTIL
+      BBA_SWEEP_UNTIL=$(until_time "$BBA_SWEEP_UNTIL"); export BBA_SWEEP_UNTIL
       echo "sweep: starting no run that is not expected to end by $BBA_SWEEP_UNTIL"
     fi
     echo "sweep: training from $commit in $SWEEP (log: $SWEEP/sweep.log)"
@@ -60,6 +75,7 @@ case "${1:-}" in
     setsid nice -n 19 bash "$0" _run >> "$SWEEP/sweep.log" 2>&1 < /dev/null &
     echo $! > "$SWEEP/pid"
     ;;
+  _until) until_time "$2" ;;  # what BBA_SWEEP_UNTIL=$2 means now (tests/test_install.py)
   _run)
     # A new session is a new scheduler autogroup where the kernel has them
     # (/proc/sys/kernel/sched_autogroup_enabled): CPU is then shared fairly between sessions

@@ -235,3 +235,26 @@ def test_the_study_command_takes_sigint_back_when_started_with_it_ignored(tmp_pa
   _, stderr = process.communicate(timeout=120)
   assert process.returncode == 130, stderr[-2000:]
   assert "run the same command again" in stderr
+
+
+def test_the_sweeps_until_means_what_until_means():
+  """scripts/sweep.sh resolves BBA_SWEEP_UNTIL once for all its studies: HH:MM is its next
+  occurrence, as `--until` reads it; before, a time past midnight was today's, already past,
+  and the sweep started nothing."""
+  import datetime
+  from bangbang_acme.studies import parse_until
+  sweep = os.path.join(os.path.dirname(__file__), "..", "scripts", "sweep.sh")
+
+  def resolved(text):
+    out = subprocess.run(["bash", sweep, "_until", text], capture_output=True, text=True)
+    return out.returncode, out.stdout.strip(), out.stderr
+
+  now = datetime.datetime.now()
+  for delta in (-2, 3):  # a minute gone by today (so: tomorrow's) and one still to come
+    hhmm = (now + datetime.timedelta(minutes=delta)).strftime("%H:%M")
+    code, text, _ = resolved(hhmm)
+    assert code == 0
+    assert datetime.datetime.fromisoformat(text).timestamp() == parse_until(hhmm), (hhmm, text)
+  assert resolved("2026-12-20T00:30")[1] == "2026-12-20T00:30:00"
+  code, _, err = resolved("6h")
+  assert code != 0 and "is not a time" in err
