@@ -183,15 +183,36 @@ def source_commit() -> dict:
     return {"commit": None}
 
 
+def machine(cpuinfo: str = "/proc/cpuinfo") -> dict:
+  """What this machine is, as far as a run's speed goes: the CPU model, its BogoMIPS (twice the
+  clock, fixed per boot), AVX-512 or not, and the cores. Two machines lent as "AMD EPYC" ran
+  the same walker learner at 28 and ~10 SGD steps/s; the model name alone does not tell them
+  apart. {} where /proc/cpuinfo cannot be read (not Linux)."""
+  fields = {}
+  try:
+    with open(cpuinfo) as f:
+      for line in f:
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+  except OSError:
+    return {}
+  try:
+    bogomips = round(float(fields.get("bogomips", "0")), -2)
+  except ValueError:
+    bogomips = 0.0
+  return {"cpu": fields.get("model name", ""), "bogomips": bogomips,
+          "avx512": "avx512f" in fields.get("flags", "").split(), "cores": os.cpu_count()}
+
+
 def record_provenance(run_dir: str, resumed_from: Optional[dict] = None):
   """Appends this start (or resume) of the run to `provenance.json`: when, from which commit,
-  and the counts it resumed from, so that every stretch of a run names the code that trained
-  it."""
+  on what machine and the counts it resumed from, so that every stretch of a run names the
+  code that trained it (and `--until` knows which runs' speeds are this machine's)."""
   import time
   path = os.path.join(run_dir, PROVENANCE_FILE)
   entries = read_provenance(run_dir)
   entries.append({"time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                  **source_commit(), "resumed_from": resumed_from})
+                  **source_commit(), "machine": machine(), "resumed_from": resumed_from})
   atomic_write(path, json.dumps(entries, indent=1))
 
 

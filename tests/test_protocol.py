@@ -77,6 +77,8 @@ def test_status_lists_missing_and_partial_runs(tmp_path):
   with open(os.path.join(logs, "evaluator.csv"), "w") as f:
     f.write("env_steps,learner_steps,return_mean,return_std,time\n1000,0,1,0,100\n"
             "3000,0,1,0,110\n")
+  import shutil  # trained on this machine (a run from elsewhere would give way to the partial's)
+  shutil.copy(os.path.join(partial, "provenance.json"), os.path.dirname(logs))
   text = progress.status(options, specs, {specs[1][0].key: {"folder": committed}})
   assert "1/2 runs done" in text and "done (committed)" in text
   assert "walker:walk 150 env steps/s" in text and "about 0.6 h left" in text
@@ -113,6 +115,59 @@ def test_rates_come_from_every_run_the_study_can_see(tmp_path):
   assert progress.task_rate(("finger:spin", "ppo"), measured, {}) == 500.0
   assert "about 0.0 h left" in progress.status(options, [(finger_ppo, 1000)])
   assert "no rate measured" not in progress.status(options, [(finger_ppo, 1000)])
+
+
+def test_a_run_records_the_machine_it_ran_on(tmp_path):
+  """Each stretch's provenance names the machine: CPU model, BogoMIPS (to 100), AVX-512, cores."""
+  from bangbang_acme import runs
+  cpuinfo = tmp_path / "cpuinfo"
+  cpuinfo.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu avx2 avx512f\n"
+                     "bogomips\t: 3992.50\n\nprocessor\t: 1\nmodel name\t: AMD EPYC\n")
+  assert runs.machine(str(cpuinfo)) == {"cpu": "AMD EPYC", "bogomips": 4000.0, "avx512": True,
+                                         "cores": os.cpu_count()}
+  assert runs.machine(str(tmp_path / "none")) == {}
+  options = base.Options(runs_dir=str(tmp_path / "runs"))
+  spec = base.RunSpec("cartpole:swingup", "gaussian", 0)
+  runs.prepare_run_dir(base.run_config(spec, options, 1000), base.run_dir(options, spec),
+                       resume=False)
+  assert [s["machine"] for s in runs.read_provenance(base.run_dir(options, spec))] == \
+      [runs.machine()]
+
+
+def test_rates_measured_here_speak_for_this_machine(tmp_path):
+  """A key's rates from this machine's runs replace those from elsewhere; a key measured only
+  elsewhere (and the idle probes) is scaled by this machine's ratio where both measured one.
+  2026-12-19: on a 2 GHz machine, rates from an earlier one let --until start 1M-step PPO runs
+  it expected to take 19 min; they took ~45."""
+  import json
+  from bangbang_acme import runs
+  options = base.Options(runs_dir=str(tmp_path / "runs"))
+  here_ppo = base.RunSpec("cartpole:swingup", "gaussian", 0, "ppo", ("agent=ppo",))
+  there_ppo = base.RunSpec("cartpole:swingup", "bang_bang", 0, "ppo", ("agent=ppo",))
+  there_mpo = base.RunSpec("finger:spin", "gaussian", 0)
+
+  def logged(spec, steps_in_10_s, elsewhere):
+    directory = base.run_dir(options, spec)
+    runs.prepare_run_dir(base.run_config(spec, options, 1000), directory, resume=False)
+    if elsewhere:  # as a run made before provenance named its machine, or on another one
+      path = os.path.join(directory, "provenance.json")
+      stretches = json.load(open(path))
+      json.dump([{**s, "machine": {**s["machine"], "bogomips": 9000.0}} for s in stretches],
+                open(path, "w"))
+    os.makedirs(os.path.join(directory, "logs"))
+    with open(os.path.join(directory, "logs", "actor_0.csv"), "w") as f:
+      f.write(f"env_steps,time\n1000,100.0\n{1000 + steps_in_10_s},110.0\n")
+  logged(here_ppo, 4000, elsewhere=False)     # 400/s here
+  logged(there_ppo, 10_000, elsewhere=True)   # 1000/s elsewhere: the same key, replaced
+  logged(there_mpo, 1000, elsewhere=True)     # 100/s elsewhere, only there: × 0.4
+  measured = progress.measured_rates(options, [])
+  assert measured == {("cartpole:swingup", "ppo"): [400.0],
+                      ("finger:spin", "mpo"): [pytest.approx(40.0)]}
+  assert measured.machine_factor == pytest.approx(0.4)
+  probed = {("walker:walk", "gaussian"): 50.0}
+  assert progress.task_rate(("walker:walk", "mpo"), measured, probed) == pytest.approx(20.0)
+  assert progress.combine_machines({}, {("a", "mpo"): [3.0]}) == {("a", "mpo"): [3.0]}
+  assert progress.combine_machines({}, {}).machine_factor == 1.0
 
 
 def test_rates_are_per_task_and_agent():

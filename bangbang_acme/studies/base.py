@@ -200,9 +200,10 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
       # hold the load they ran under), so the share free now is measured (2 s) where the idle
       # rate would fit. 2026-12-17: a cheetah run started on the probe's 64 min with 97 left
       # ran at a fifth of it beside three other processes and was cut.
-      share = progress.machine_share()
+      share, factor = progress.machine_share(), measured.machine_factor
       rate, seconds = rate * share, seconds / share
-      note = f" (the idle probe's rate × {share:.2f}, the share free now)"
+      note = (" (the idle probe's rate" + (f" × {factor:.2f} for this machine" if factor != 1 else "")
+              + f" × {share:.2f}, the share free now)")
     if seconds is not None and seconds <= left:
       return True
     log(f"not starting {spec.key}: " + (f"about {seconds / 60:.0f} min at {rate:.0f} env steps/s"

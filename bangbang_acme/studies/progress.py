@@ -65,17 +65,30 @@ def cost_key(options: Options, spec, budget: int) -> tuple:
   return spec.task, run_config(spec, options, budget).agent
 
 
-def measured_rates(options: Options, specs_and_budgets, committed=None) -> dict:
+class Rates(dict):
+  """(task, agent) -> [env steps/s] (`measured_rates`), with `machine_factor`: this machine's
+  speed over that of the machines the other rates came from (1 where no key was measured on
+  both); `task_rate` scales the idle probes' rates by it, as they were measured elsewhere."""
+  machine_factor = 1.0
+
+
+def measured_rates(options: Options, specs_and_budgets, committed=None) -> Rates:
   """(task, agent) -> [env steps/s] of each of the specs' runs that logged any (a committed
   run's from its committed evaluator log), and of every other run in the runs folder or in a
   study folder of `options.committed` (a run counted once, by its name): a study that has not
-  yet run an agent on any of its tasks still gets its ratio to MPO from other studies' runs."""
-  rates, committed, seen = {}, committed or {}, set()
+  yet run an agent on any of its tasks still gets its ratio to MPO from other studies' runs.
+  Runs trained on this machine (`runs.machine()`, in each stretch's provenance) speak for their
+  key alone; a key measured only elsewhere is scaled by this machine's speed ratio
+  (`combine_machines`): a 2 GHz machine ran 0.36× an earlier one's rates."""
+  here, elsewhere, committed, seen = {}, {}, committed or {}, set()
+  this = runs.machine()
 
   def add(key, directory):
     rate = env_steps_per_second(directory)
     if rate:
-      rates.setdefault(key, []).append(rate)
+      stretches = runs.read_provenance(directory)
+      mine = bool(this and stretches) and all(s.get("machine") == this for s in stretches)
+      (here if mine else elsewhere).setdefault(key, []).append(rate)
 
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
@@ -93,6 +106,18 @@ def measured_rates(options: Options, specs_and_budgets, committed=None) -> dict:
     except (FileNotFoundError, ValueError):
       continue
     add((config.task, config.agent), directory)
+  return combine_machines(here, elsewhere)
+
+
+def combine_machines(here: dict, elsewhere: dict) -> Rates:
+  """One rate table from this machine's runs (`here`) and other machines' (`elsewhere`): a key's
+  own rates from here where it has any, else its rates elsewhere times the median, over the keys
+  measured on both, of here's median over elsewhere's."""
+  ratios = [np.median(here[k]) / np.median(elsewhere[k]) for k in here if k in elsewhere]
+  rates = Rates()
+  rates.machine_factor = float(np.median(ratios)) if ratios else 1.0
+  for key in list(elsewhere) + [k for k in here if k not in elsewhere]:
+    rates[key] = here.get(key) or [r * rates.machine_factor for r in elsewhere[key]]
   return rates
 
 
@@ -114,7 +139,7 @@ def _other_runs(options: Options):
 
 def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
   """The env steps/s of (task, agent): the median its runs measured, else for MPO
-  bench/task_cost.py's (idle); else the same of the task's domain (cartpole:swingup_dense takes
+  bench/task_cost.py's (idle, scaled by `measured.machine_factor`); else the same of the task's domain (cartpole:swingup_dense takes
   cartpole:swingup's); else the task's MPO rate times the agent's ratio to MPO on the tasks
   where both were measured; else None."""
   task, agent = key
@@ -122,7 +147,8 @@ def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
   for match in (lambda t: t == task, lambda t: t.split(":")[0] == domain):
     rates = [r for (t, a), runs_ in measured.items() if a == agent and match(t) for r in runs_]
     if not rates and agent == REFERENCE:
-      rates = [r for (t, _), r in probed.items() if match(t)]
+      factor = getattr(measured, "machine_factor", 1.0)
+      rates = [r * factor for (t, _), r in probed.items() if match(t)]
     if rates:
       return float(np.median(rates))
   if agent == REFERENCE:
