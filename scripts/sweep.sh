@@ -75,7 +75,7 @@ case "${1:-}" in
     setsid nice -n 19 bash "$0" _run >> "$SWEEP/sweep.log" 2>&1 < /dev/null &
     echo $! > "$SWEEP/pid"
     ;;
-  _until) until_time "$2" ;;  # what BBA_SWEEP_UNTIL=$2 means now (tests/test_install.py)
+  _until) until_time "$2" ;;  # what BBA_SWEEP_UNTIL=$2 means now (tests/test_study_mechanics.py)
   _run)
     # A new session is a new scheduler autogroup where the kernel has them
     # (/proc/sys/kernel/sched_autogroup_enabled): CPU is then shared fairly between sessions

@@ -202,8 +202,8 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
       # ran at a fifth of it beside three other processes and was cut.
       share, factor = progress.machine_share(), measured.machine_factor
       rate, seconds = rate * share, seconds / share
-      note = (" (the idle probe's rate" + (f" × {factor:.2f} for this machine" if factor != 1 else "")
-              + f" × {share:.2f}, the share free now)")
+      for_machine = f" × {factor:.2f} for this machine" if factor != 1 else ""
+      note = f" (the idle probe's rate{for_machine} × {share:.2f}, the share free now)"
     if seconds is not None and seconds <= left:
       return True
     log(f"not starting {spec.key}: " + (f"about {seconds / 60:.0f} min at {rate:.0f} env steps/s"

@@ -139,9 +139,9 @@ def _other_runs(options: Options):
 
 def task_rate(key: tuple, measured: dict, probed: dict) -> Optional[float]:
   """The env steps/s of (task, agent): the median its runs measured, else for MPO
-  bench/task_cost.py's (idle, scaled by `measured.machine_factor`); else the same of the task's domain (cartpole:swingup_dense takes
-  cartpole:swingup's); else the task's MPO rate times the agent's ratio to MPO on the tasks
-  where both were measured; else None."""
+  bench/task_cost.py's (idle, scaled by `measured.machine_factor`); else the same of the task's
+  domain (cartpole:swingup_dense takes cartpole:swingup's); else the task's MPO rate times the
+  agent's ratio to MPO on the tasks where both were measured; else None."""
   task, agent = key
   domain = task.split(":")[0]
   for match in (lambda t: t == task, lambda t: t.split(":")[0] == domain):
