@@ -160,7 +160,7 @@ def test_rates_measured_here_speak_for_this_machine(tmp_path):
   logged(here_ppo, 4000, elsewhere=False)     # 400/s here
   logged(there_ppo, 10_000, elsewhere=True)   # 1000/s elsewhere: the same key, replaced
   logged(there_mpo, 1000, elsewhere=True)     # 100/s elsewhere, only there: × 0.4
-  measured = progress.measured_rates(options, [])
+  measured = progress.measured_rates(options, [], probed={})  # (with probes: their rate × 0.4)
   assert measured == {("cartpole:swingup", "ppo"): [400.0],
                       ("finger:spin", "mpo"): [pytest.approx(40.0)]}
   assert measured.machine_factor == pytest.approx(0.4)
@@ -168,6 +168,32 @@ def test_rates_measured_here_speak_for_this_machine(tmp_path):
   assert progress.task_rate(("walker:walk", "mpo"), measured, probed) == pytest.approx(20.0)
   assert progress.combine_machines({}, {("a", "mpo"): [3.0]}) == {("a", "mpo"): [3.0]}
   assert progress.combine_machines({}, {}).machine_factor == 1.0
+
+
+def test_mpos_machine_factor_is_against_the_idle_probes():
+  """A committed run's rate holds what ran beside it: against walker's loaded seed 0 (50 env
+  steps/s) a machine at 42 looked 0.84x as fast and let the sweep expect cheetah at 110 env
+  steps/s where the idle probes say ~0.3x. MPO's factor is against the probes; each other
+  agent's against its own runs elsewhere; MPO's is the default."""
+  here = {("walker:walk", "mpo"): [42.0], ("cartpole:swingup", "ppo"): [500.0]}
+  elsewhere = {("walker:walk", "mpo"): [50.0], ("cartpole:swingup", "ppo"): [400.0],
+               ("finger:spin", "ppo"): [300.0], ("cheetah:run", "mpo"): [120.0],
+               ("cartpole:swingup", "sac"): [60.0]}
+  probed = {("walker:walk", "gaussian"): 150.0, ("walker:walk", "bang_bang"): 130.0,
+            ("cheetah:run", "gaussian"): 130.0}
+  rates = progress.combine_machines(here, elsewhere, probed)
+  assert rates.machine_factor == pytest.approx(0.3)               # 42 / 140, not 42 / 50
+  assert rates[("walker:walk", "mpo")] == [42.0]
+  assert rates[("finger:spin", "ppo")] == [pytest.approx(375.0)]  # PPO's own 500 / 400
+  assert rates[("cheetah:run", "mpo")] == [pytest.approx(39.0)]   # the idle 130 × MPO's 0.3
+  assert rates.from_probes == {("cheetah:run", "mpo")}  # (--until then weighs the load now)
+  assert rates[("cartpole:swingup", "sac")] == [pytest.approx(18.0)]  # no SAC here: MPO's
+  assert progress.task_rate(("quadruped:run", "mpo"), rates,
+                            {("quadruped:run", "gaussian"): 100.0}) == pytest.approx(30.0)
+  # Without probes MPO's factor is against its runs elsewhere, as before, and so are its rates.
+  loaded = progress.combine_machines(here, elsewhere)
+  assert loaded.machine_factor == pytest.approx(0.84)
+  assert loaded[("cheetah:run", "mpo")] == [pytest.approx(100.8)]
 
 
 def test_rates_are_per_task_and_agent():

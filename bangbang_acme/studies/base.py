@@ -195,7 +195,8 @@ def _fits_until(specs_and_budgets, options: Options, committed, log):
     key = progress.cost_key(options, spec, budget)
     rate, note = progress.task_rate(key, measured, probed), ""
     seconds, left = progress.seconds_left(options, spec, budget, rate), options.until - time.time()
-    if seconds is not None and seconds <= left and progress.task_rate(key, measured, {}) is None:
+    idle = progress.task_rate(key, measured, {}) is None or key in measured.from_probes
+    if seconds is not None and seconds <= left and idle:
       # An idle machine's probe: what else runs now slows this run (measured rates already
       # hold the load they ran under), so the share free now is measured (2 s) where the idle
       # rate would fit. 2026-12-17: a cheetah run started on the probe's 64 min with 97 left

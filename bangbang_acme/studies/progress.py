@@ -68,18 +68,21 @@ def cost_key(options: Options, spec, budget: int) -> tuple:
 class Rates(dict):
   """(task, agent) -> [env steps/s] (`measured_rates`), with `machine_factor`: this machine's
   speed over that of the machines the other rates came from (1 where no key was measured on
-  both); `task_rate` scales the idle probes' rates by it, as they were measured elsewhere."""
+  both); `task_rate` scales the idle probes' rates by it, as they were measured elsewhere.
+  `from_probes`: the keys whose rate is an idle probe's (scaled), not a run's."""
   machine_factor = 1.0
+  from_probes = frozenset()
 
 
-def measured_rates(options: Options, specs_and_budgets, committed=None) -> Rates:
+def measured_rates(options: Options, specs_and_budgets, committed=None, probed=None) -> Rates:
   """(task, agent) -> [env steps/s] of each of the specs' runs that logged any (a committed
   run's from its committed evaluator log), and of every other run in the runs folder or in a
   study folder of `options.committed` (a run counted once, by its name): a study that has not
   yet run an agent on any of its tasks still gets its ratio to MPO from other studies' runs.
   Runs trained on this machine (`runs.machine()`, in each stretch's provenance) speak for their
   key alone; a key measured only elsewhere is scaled by this machine's speed ratio
-  (`combine_machines`): a 2 GHz machine ran 0.36× an earlier one's rates."""
+  (`combine_machines`, against the idle probes for MPO): a 2 GHz machine ran ~0.3× an
+  earlier one's idle rates. `probed`: the idle rates (default: `probed_rates()`)."""
   here, elsewhere, committed, seen = {}, {}, committed or {}, set()
   this = runs.machine()
 
@@ -106,18 +109,50 @@ def measured_rates(options: Options, specs_and_budgets, committed=None) -> Rates
     except (FileNotFoundError, ValueError):
       continue
     add((config.task, config.agent), directory)
-  return combine_machines(here, elsewhere)
+  return combine_machines(here, elsewhere, probed_rates() if probed is None else probed)
 
 
-def combine_machines(here: dict, elsewhere: dict) -> Rates:
+def combine_machines(here: dict, elsewhere: dict, probed: Optional[dict] = None) -> Rates:
   """One rate table from this machine's runs (`here`) and other machines' (`elsewhere`): a key's
-  own rates from here where it has any, else its rates elsewhere times the median, over the keys
-  measured on both, of here's median over elsewhere's."""
-  ratios = [np.median(here[k]) / np.median(elsewhere[k]) for k in here if k in elsewhere]
-  rates = Rates()
-  rates.machine_factor = float(np.median(ratios)) if ratios else 1.0
+  own rates from here where it has any, else its rates elsewhere (for MPO the idle probes' where
+  they have the task) times its agent's factor, the
+  median over that agent's keys measured both here and elsewhere of here's median over
+  elsewhere's. For MPO, elsewhere is `probed` (bench/task_cost.py's idle rates) where it has the
+  task: a committed run's rate holds whatever ran beside it, and against walker's bang-bang
+  seed 0 (50 env steps/s beside a PPO study and CI; 138 idle) a 2 GHz machine at 42 looked
+  0.84x as fast, so cheetah was expected at 110 env steps/s (2026-12-20). An agent measured
+  both ways nowhere takes MPO's factor, else the median of all; `machine_factor` is that
+  default (it scales the idle probes)."""
+  probed = probed or {}
+
+  def idle_reference(key):
+    task, agent = key
+    idle = [r for (t, _), r in probed.items() if t == task] if agent == REFERENCE else []
+    return float(np.median(idle)) if idle else None
+
+  def reference(key):
+    if idle_reference(key):
+      return idle_reference(key)
+    return float(np.median(elsewhere[key])) if key in elsewhere else None
+
+  ratios = {}
+  for key in here:
+    if reference(key):
+      ratios.setdefault(key[1], []).append(float(np.median(here[key])) / reference(key))
+  factors = {agent: float(np.median(r)) for agent, r in ratios.items()}
+  every = [r for agent_ratios in ratios.values() for r in agent_ratios]
+  rates, from_probes = Rates(), set()
+  rates.machine_factor = factors.get(REFERENCE, float(np.median(every)) if every else 1.0)
   for key in list(elsewhere) + [k for k in here if k not in elsewhere]:
-    rates[key] = here.get(key) or [r * rates.machine_factor for r in elsewhere[key]]
+    factor = factors.get(key[1], rates.machine_factor)
+    if key in here:
+      rates[key] = here[key]
+    elif idle_reference(key):  # the idle rate, not the loaded runs', times the idle ratio
+      rates[key] = [idle_reference(key) * factor]
+      from_probes.add(key)
+    else:
+      rates[key] = [r * factor for r in elsewhere[key]]
+  rates.from_probes = frozenset(from_probes)
   return rates
 
 
