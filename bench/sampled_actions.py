@@ -15,17 +15,6 @@ from bangbang_acme import runs
 from bangbang_acme.studies import behaviour
 
 
-def actions(run, greedy: bool, steps: int, seed: int):
-  environment, actor = run.make_environment(), runs.policy(run, greedy=greedy, seed=seed)
-  chunks, returns, total = [], [], 0
-  while total < steps:
-    trajectory, = runs.rollout(environment, actor, 1)
-    chunks.append(trajectory.actions)
-    returns.append(trajectory.episode_return)
-    total += len(trajectory.actions)
-  return np.clip(np.concatenate(chunks)[:steps], -1.0, 1.0), returns
-
-
 def main():
   parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
   parser.add_argument("run_dir")
@@ -34,7 +23,8 @@ def main():
   args = parser.parse_args()
   run = runs.load_run(args.run_dir)
   for greedy in (True, False):
-    a, returns = actions(run, greedy, args.steps, args.seed)
+    a, returns = behaviour.policy_actions(run, args.steps, greedy, args.seed)
+    a = np.clip(a, -1.0, 1.0)
     print(f"{'greedy' if greedy else 'sampled':8s} returns {np.round(returns, 1).tolist()} "
           f"within 0.1 of a bound {behaviour.saturation(a):.2f} "
           f"counts {behaviour.histogram(a).tolist()}")

@@ -36,13 +36,19 @@ def histogram(actions) -> np.ndarray:
 
 def greedy_actions(run, steps: int) -> np.ndarray:
   """[steps, |A|] actions of the greedy policy over as many episodes as it takes."""
-  environment, actor = run.make_environment(), runs.policy(run)
-  chunks, total = [], 0
+  return policy_actions(run, steps)[0]
+
+
+def policy_actions(run, steps: int, greedy: bool = True, seed: int = 0):
+  """([steps, |A|] actions of the policy, as chosen, and the returns of the episodes they took)."""
+  environment, actor = run.make_environment(), runs.policy(run, greedy=greedy, seed=seed)
+  chunks, returns, total = [], [], 0
   while total < steps:
     trajectory, = runs.rollout(environment, actor, 1)
     chunks.append(trajectory.actions)
+    returns.append(trajectory.episode_return)
     total += len(trajectory.actions)
-  return np.concatenate(chunks)[:steps]
+  return np.concatenate(chunks)[:steps], returns
 
 
 class _OnHeadRuns:
