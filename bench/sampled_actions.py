@@ -12,14 +12,17 @@ import argparse
 import numpy as np
 
 from bangbang_acme import runs
+from bangbang_acme.cli import HelpFormatter
 from bangbang_acme.studies import behaviour
 
 
 def main():
-  parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-  parser.add_argument("run_dir")
-  parser.add_argument("--steps", type=int, default=behaviour.HISTOGRAM_STEPS)
-  parser.add_argument("--seed", type=int, default=0)
+  parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                   formatter_class=HelpFormatter)
+  parser.add_argument("run_dir", help="a finished run's folder (its config.json and checkpoint)")
+  parser.add_argument("--steps", type=int, default=behaviour.HISTOGRAM_STEPS,
+                      help="environment steps to roll out each way")
+  parser.add_argument("--seed", type=int, default=0, help="seed of the rollouts")
   args = parser.parse_args()
   run = runs.load_run(args.run_dir)
   for greedy in (True, False):
