@@ -96,6 +96,21 @@ def test_cloning_labels_are_the_nearest_atoms():
     np.testing.assert_allclose(cloning.labels(teacher, networks), expected, rtol=1e-6)
 
 
+def test_a_student_cloned_with_other_settings_is_cloned_again(tmp_path):
+  """Walker's students take more DAgger iterations than the default: a cached student of the
+  old setting must not be reused (nor drawn beside the new ones)."""
+  from bangbang_acme.studies import distillation
+  options = type("Options", (), {"smoke": False})()
+  walker = distillation.settings(options, "walker:walk")
+  cartpole = distillation.settings(options, "cartpole:swingup")
+  assert walker.iterations == 60 and cartpole.iterations == 20
+  path = str(tmp_path / "student-gaussian.json")
+  assert not distillation.cached(path, walker)
+  with open(path, "w") as f:
+    json.dump({"head": "gaussian", "rows": [], "settings": dataclasses.asdict(cartpole)}, f)
+  assert distillation.cached(path, cartpole) and not distillation.cached(path, walker)
+
+
 def test_curves_of_runs_evaluated_on_different_steps(tmp_path):
   """A run continued to a larger budget evaluates on another grid; seeds are then compared at
   the same env steps (interpolated), never index by index."""

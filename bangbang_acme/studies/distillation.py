@@ -14,12 +14,25 @@ from bangbang_acme.studies import base, folder, learning_curves
 from bangbang_acme.studies.base import RunSpec
 
 STUDENTS = ("gaussian", "bang_bang")
+# DAgger iterations (1000 labelled states each) where the default 20 is too few for a student to
+# settle. Walker, teacher seed 1: the bang-bang student is at the teacher's ~960 from iteration
+# 7, the Gaussian one at 477 after 20 and ~950 from 42 on (measured over 60, 2026-12-20).
+ITERATIONS = {"walker:walk": 60}
 
 
-def settings(options) -> cloning.CloningConfig:
+def settings(options, task: str) -> cloning.CloningConfig:
   if options.smoke:
     return cloning.CloningConfig(iterations=2, sgd_steps=20, eval_episodes=1)
-  return cloning.CloningConfig()
+  return cloning.CloningConfig(iterations=ITERATIONS.get(task, cloning.CloningConfig.iterations))
+
+
+def cached(path: str, config: cloning.CloningConfig) -> bool:
+  """Whether the student file at `path` exists and was cloned with `config` (else it is cloned
+  again: a changed setting never mixes with students of the old one)."""
+  if not os.path.exists(path):
+    return False
+  with open(path) as f:
+    return json.load(f).get("settings") == dataclasses.asdict(config)
 
 
 class Cloning:
@@ -42,8 +55,9 @@ class Cloning:
   def collect(self, options, spec, run_directory, data_directory, log):
     """Each student of the teacher at `run_directory`, unless the folder has it already."""
     from bangbang_acme import builder
+    config = settings(options, spec.task)
     missing = [head for head in options.pick("heads", STUDENTS)
-               if not os.path.exists(os.path.join(data_directory, self.student_file(head)))]
+               if not cached(os.path.join(data_directory, self.student_file(head)), config)]
     if not missing:
       return
     # The teacher and its own return once for all its students (the same seeds each time).
@@ -54,14 +68,14 @@ class Cloning:
                        runs.rollout(environment, runs.policy(teacher), episodes)]
     for head in missing:
       path = os.path.join(data_directory, self.student_file(head))
-      config = dataclasses.replace(teacher.config, policy=head)
-      networks = builder.make_networks(config, environment)
-      log(f"  cloning {spec.key} into a {head} student")
+      networks = builder.make_networks(dataclasses.replace(teacher.config, policy=head),
+                                       environment)
+      log(f"  cloning {spec.key} into a {head} student ({config.iterations} iterations)")
       rows = cloning.clone(runs.policy(teacher), networks,
                            lambda offset: teacher.make_environment(seed_offset=offset),
-                           settings(options), seed=spec.seed, log=log)
+                           config, seed=spec.seed, log=log)
       atomic_write(path, json.dumps({"head": head, "rows": rows, "teacher": teacher_returns,
-                                     "settings": dataclasses.asdict(settings(options))}))
+                                     "settings": dataclasses.asdict(config)}))
 
   def analyse(self, options, specs, out_dir, log=print):
     folder.export(options, specs, out_dir, collect=lambda spec, source, target: self.collect(
@@ -101,8 +115,8 @@ class Cloning:
         ax.plot(steps, mean, color=style["color"], marker=style["marker"], markersize=4,
                 label=f"{style['label']} student ({len(group)})")
         ax.fill_between(steps, mean - std, mean + std, color=style["color"], alpha=0.2)
-        rows.append([task, style["label"], len(group), base.mean_std(returns[:, -1]),
-                     base.mean_std(teacher_returns)])
+        rows.append([task, style["label"], len(group), f"{steps[-1]:,}",
+                     base.mean_std(returns[:, -1]), base.mean_std(teacher_returns)])
       if teacher_returns:
         ax.axhline(np.mean(teacher_returns), color="k", ls="--", lw=0.8,
                    label=f"Gaussian teacher ({len(teacher_returns)})")
@@ -115,7 +129,8 @@ class Cloning:
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
     folder.stamp_smoke(figure, manifest)
-    table = base.markdown_table(["task", "student", "teachers", "final student return",
+    table = base.markdown_table(["task", "student", "teachers", "labelled states",
+                                 "final student return",
                                  "teacher return (mean per teacher)"], rows)
     distinct = [json.loads(t) for t in dict.fromkeys(json.dumps(s, sort_keys=True)
                                                      for s in settings_seen)]
