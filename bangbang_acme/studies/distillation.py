@@ -115,8 +115,9 @@ class Cloning:
         ax.plot(steps, mean, color=style["color"], marker=style["marker"], markersize=4,
                 label=f"{style['label']} student ({len(group)})")
         ax.fill_between(steps, mean - std, mean + std, color=style["color"], alpha=0.2)
-        rows.append([task, style["label"], len(group), f"{steps[-1]:,}",
-                     base.mean_std(returns[:, -1]), base.mean_std(teacher_returns)])
+        finals = [learning_curves.final_return({"return_mean": r}) for r in returns]
+        rows.append([task, style["label"], len(group), f"{steps[-1]:,}", base.mean_std(finals),
+                     base.mean_std(teacher_returns)])
       if teacher_returns:
         ax.axhline(np.mean(teacher_returns), color="k", ls="--", lw=0.8,
                    label=f"Gaussian teacher ({len(teacher_returns)})")
@@ -130,7 +131,7 @@ class Cloning:
     figure.tight_layout()
     folder.stamp_smoke(figure, manifest)
     table = base.markdown_table(["task", "student", "teachers", "labelled states",
-                                 "final student return",
+                                 "final student return (last 10 % of iterations)",
                                  "teacher return (mean per teacher)"], rows)
     distinct = [json.loads(t) for t in dict.fromkeys(json.dumps(s, sort_keys=True)
                                                      for s in settings_seen)]
