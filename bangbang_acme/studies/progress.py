@@ -113,15 +113,15 @@ def measured_rates(options: Options, specs_and_budgets, committed=None, probed=N
 
 
 def combine_machines(here: dict, elsewhere: dict, probed: Optional[dict] = None) -> Rates:
-  """One rate table from this machine's runs (`here`) and other machines' (`elsewhere`): a key's
-  own rates from here where it has any, else its rates elsewhere (for MPO the idle probes' where
-  they have the task) times its agent's factor, the median over that agent's keys measured both
-  here and elsewhere of here's median over elsewhere's. For MPO, elsewhere is `probed` (bench/task_cost.py's idle rates) where it has the
-  task: a committed run's rate holds whatever ran beside it, and against walker's bang-bang
-  seed 0 (50 env steps/s beside a PPO study and CI; 138 idle) a 2 GHz machine at 42 looked
-  0.84x as fast, so cheetah was expected at 110 env steps/s (2026-12-20). An agent measured
-  both ways nowhere takes MPO's factor, else the median of all; `machine_factor` is that
-  default (it scales the idle probes)."""
+  """One rate table from this machine's runs (`here`) and other machines' (`elsewhere`): a key's own
+  rates from here where it has any, else its rates elsewhere (for MPO the idle probes' where they
+  have the task) times its agent's factor, the median over that agent's keys measured both here and
+  elsewhere of here's median over elsewhere's. For MPO, elsewhere is `probed` (bench/task_cost.py's
+  idle rates) where it has the task: a committed run's rate holds whatever ran beside it, and
+  against walker's bang-bang seed 0 (50 env steps/s beside a PPO study and CI; 138 idle) a 2 GHz
+  machine at 42 looked 0.84x as fast, so cheetah was expected at 110 env steps/s (2026-12-20). An
+  agent measured both ways nowhere takes MPO's factor, else the median of all; `machine_factor` is
+  that default (it scales the idle probes)."""
   idle = {}  # task -> the median of its heads' idle MPO rates
   for (task, _), rate in (probed or {}).items():
     idle.setdefault(task, []).append(rate)
@@ -131,9 +131,10 @@ def combine_machines(here: dict, elsewhere: dict, probed: Optional[dict] = None)
     return idle.get(key[0]) if key[1] == REFERENCE else None
 
   def reference(key):
-    if idle_reference(key):
-      return idle_reference(key)
-    return float(np.median(elsewhere[key])) if key in elsewhere else None
+    idle_rate = idle_reference(key)
+    if idle_rate or key not in elsewhere:
+      return idle_rate
+    return float(np.median(elsewhere[key]))
 
   ratios = {}
   for key in here:
