@@ -109,6 +109,9 @@ def test_a_student_cloned_with_other_settings_is_cloned_again(tmp_path):
   with open(path, "w") as f:
     json.dump({"head": "gaussian", "rows": [], "settings": dataclasses.asdict(cartpole)}, f)
   assert distillation.cached(path, cartpole) and not distillation.cached(path, walker)
+  with open(path, "w") as f:
+    f.write('{"head": "gauss')  # damaged: cloned again, not a traceback
+  assert not distillation.cached(path, cartpole)
 
 
 def test_curves_of_runs_evaluated_on_different_steps(tmp_path):

@@ -28,11 +28,13 @@ def settings(options, task: str) -> cloning.CloningConfig:
 
 def cached(path: str, config: cloning.CloningConfig) -> bool:
   """Whether the student file at `path` exists and was cloned with `config` (else it is cloned
-  again: a changed setting never mixes with students of the old one)."""
-  if not os.path.exists(path):
+  again: a changed setting never mixes with students of the old one; so is one that is not
+  readable JSON, which can only be a cache file damaged after its atomic write)."""
+  try:
+    with open(path) as f:
+      return json.load(f).get("settings") == dataclasses.asdict(config)
+  except (FileNotFoundError, ValueError):
     return False
-  with open(path) as f:
-    return json.load(f).get("settings") == dataclasses.asdict(config)
 
 
 class Cloning:
