@@ -18,7 +18,9 @@
 # ~/bangbang-sweep), outside the working tree, and so does its own venv ($BBA_SWEEP_DIR/venv, the
 # snapshot installed editable), so that rebuilding this tree's .venv never breaks a running
 # sweep. A run that docs/results/ already holds complete (committed data, e.g. from a machine
-# whose runs folder is gone) is done: not trained again (`bangbang-study --committed`). The
+# whose runs folder is gone) is done: not trained again (`bangbang-study --committed`), and
+# `export` keeps it even where the runs folder holds another training of it (a cloning
+# teacher, retrained for its checkpoint), unless its folder there is deleted. The
 # studies it runs, in order: $BBA_SWEEP_STUDIES
 # (default "heads sparse"); a run both share (e.g. walker's dense one) trains once.
 set -euo pipefail

@@ -90,3 +90,42 @@ def test_a_curves_study_takes_committed_runs_from_another_studys_folder(out, tmp
   status = study("histograms", *SMOKE, "--runs_dir", empty, "--committed", committed,
                  "--status")
   assert "0/3 runs done" in status.stdout
+
+
+def test_another_training_of_a_committed_run_leaves_it_in_place(out, tmp_path):
+  """An export into the committed folder (scripts/sweep.sh export) takes a run complete in the
+  runs folder when the committed one is its own copy, but keeps the committed run when the runs
+  folder's is another training of it (retrained there because checkpoints are not committed,
+  as cloning retrains its teachers)."""
+  import shutil
+  committed, runs_dir = str(tmp_path / "committed"), str(tmp_path / "runs")
+  shutil.copytree(os.path.join(out, "heads"), os.path.join(committed, "heads"))
+  shutil.copytree(os.path.join(out, "runs"), runs_dir)
+  gaussian, bang_bang = (base.RunSpec("cartpole:swingup", head, 0).key
+                         for head in ("gaussian", "bang_bang"))
+  def evaluator(folder, key):
+    return os.path.join(folder, key, "logs", "evaluator.csv")
+  for key in (gaussian, bang_bang):  # new returns in the runs folder's copy of both runs
+    with open(evaluator(runs_dir, key)) as f:
+      header, *rows = f.read().splitlines()
+    fields = rows[-1].split(",")
+    fields[header.split(",").index("return_mean")] = "12345.0"
+    with open(evaluator(runs_dir, key), "w") as f:
+      f.write("\n".join([header, *rows[:-1], ",".join(fields)]) + "\n")
+  path = os.path.join(runs_dir, gaussian, "provenance.json")
+  with open(path) as f:
+    provenance = json.load(f)
+  provenance[0]["time"] = "2030-01-01T00:00:00Z"  # the Gaussian: another training of it
+  with open(path, "w") as f:
+    json.dump(provenance, f)
+  with open(evaluator(os.path.join(committed, "heads", "runs"), gaussian)) as f:
+    before = f.read()
+  result = study("heads", *SMOKE, "--no_train", "--out", committed, "--runs_dir", runs_dir,
+                 "--committed", committed)
+  assert f"other trainings of committed runs; the committed ones are kept: {gaussian} (" \
+      in result.stdout, result.stdout
+  data = os.path.join(committed, "heads", "runs")
+  with open(evaluator(data, gaussian)) as f:
+    assert f.read() == before
+  with open(evaluator(data, bang_bang)) as f:
+    assert "12345.0" in f.read()

@@ -59,6 +59,11 @@ def run_study(name: str, options: base.Options, log=print, report: bool = False)
   if committed:
     log(f"{len(committed)} of {len(specs)} runs are complete in the committed results "
         f"({options.committed}): they are not trained again")
+  replaced = sorted(key for key, entry in committed.items() if "replaces" in entry)
+  if replaced:
+    log(f"{len(replaced)} run(s) complete in the runs folder are other trainings of committed "
+        f"runs; the committed ones are kept: {', '.join(replaced)} (to take the new training "
+        f"instead, delete the run's folder under {options.committed}/<study>/runs/)")
   def complete(specs):
     return [(s, b) for s, b in specs
             if s.key in committed or runs.is_complete(base.run_dir(options, s), b)]

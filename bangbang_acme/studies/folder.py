@@ -75,20 +75,24 @@ def env_steps_done(directory: str, saved) -> int:
 def committed_runs(options: Options, name: str, specs_and_budgets, shared: bool = False) -> dict:
   """key -> manifest entry (plus the `folder` it is in) of each run that `options.committed`'s
   folder of study `name` (e.g. docs/results/heads/) holds complete, with the config this study
-  would train it with, and that is not complete in the runs folder. Such a run is done: it is
-  not trained again, and its data comes from there. So a new machine, whose runs folder is
-  empty, trains only what the committed results lack. `shared`: a study that keeps no per-run
-  analysis (its curves are its evaluator logs) also takes such a run from another study's
-  folder (a run key and config name one run: algorithms' MPO runs are the heads runs).
-  Checkpoints are not committed, so an analysis that a folder does not hold cannot be made."""
+  would train it with. Such a run is done: it is not trained again, and its data comes from
+  there. So a new machine, whose runs folder is empty, trains only what the committed results
+  lack. A run complete in the runs folder too is the runs folder's when it is the same training
+  as the committed one (its checkpoint is there, so its analyses can be made again); another
+  training of it (one retrained because checkpoints are not committed, e.g. a cloning teacher)
+  leaves the committed run in place, and its entry names it under `replaces`. `shared`: a study
+  that keeps no per-run analysis (its curves are its evaluator logs) also takes such a run from
+  another study's folder (a run key and config name one run: algorithms' MPO runs are the heads
+  runs). Checkpoints are not committed, so an analysis that a folder does not hold cannot be
+  made."""
   if not options.committed:
     return {}
   folders = [os.path.join(options.committed, name)]
   if shared and os.path.isdir(options.committed):
     folders += sorted(os.path.join(options.committed, other)
                       for other in os.listdir(options.committed) if other != name)
-  found, wanted = {}, [(spec, budget) for spec, budget in specs_and_budgets
-                       if not runs.is_complete(run_dir(options, spec), budget)]
+  found, settled = {}, set()  # settled: the runs folder's own training is the committed one
+  wanted = [(spec, budget, run_dir(options, spec)) for spec, budget in specs_and_budgets]
   for folder in folders:
     try:
       _, manifest = read_manifest(folder)
@@ -97,18 +101,31 @@ def committed_runs(options: Options, name: str, specs_and_budgets, shared: bool 
     if manifest.get("smoke") != bool(options.smoke):
       continue
     entries = {e["key"]: e for e in manifest["runs"]}
-    for spec, budget in wanted:
+    for spec, budget, here in wanted:
       entry = entries.get(spec.key)
-      if (spec.key in found or entry is None or int(entry["budget"]) != budget
-          or int(entry["env_steps"]) < budget):
+      if (spec.key in found or spec.key in settled or entry is None
+          or int(entry["budget"]) != budget or int(entry["env_steps"]) < budget):
         continue
       try:
         saved = runs.read_config(data_dir(folder, spec))
       except (FileNotFoundError, ValueError):
         continue
-      if trains_the_same(saved, run_config(spec, options, budget)):
+      if not trains_the_same(saved, run_config(spec, options, budget)):
+        continue
+      if not runs.is_complete(here, budget):
         found[spec.key] = dict(entry, folder=folder)
+      elif same_training(here, data_dir(folder, spec)):
+        settled.add(spec.key)
+      else:
+        found[spec.key] = dict(entry, folder=folder, replaces=here)
   return found
+
+
+def same_training(run_directory: str, data_directory: str) -> bool:
+  """Whether two folders hold one training of a run: the same first start (time and commit)
+  in their provenance (`runs.record_provenance`)."""
+  first = [runs.read_provenance(d)[:1] for d in (run_directory, data_directory)]
+  return bool(first[0]) and first[0] == first[1]
 
 
 def _copy_files(source: str, target: str, names=None):
@@ -135,6 +152,7 @@ def export(options: Options, specs_and_budgets, out_dir: str, collect=None, log=
     if spec.key in committed:
       entry = dict(committed[spec.key])
       folder = entry.pop("folder")
+      entry.pop("replaces", None)
       if os.path.basename(folder) != name:  # another study's: its run, not its analyses
         _copy_files(data_dir(folder, spec), target, DATA_FILES)
       elif os.path.realpath(folder) != os.path.realpath(out_dir):
