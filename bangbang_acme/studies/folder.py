@@ -122,8 +122,8 @@ def committed_runs(options: Options, name: str, specs_and_budgets, shared: bool 
 
 
 def same_training(run_directory: str, data_directory: str) -> bool:
-  """Whether two folders hold one training of a run: the same first start (time and commit)
-  in their provenance (`runs.record_provenance`)."""
+  """Whether two folders hold one training of a run: the same first entry (the start: time,
+  commit, machine) in their provenance (`runs.record_provenance`)."""
   first = [runs.read_provenance(d)[:1] for d in (run_directory, data_directory)]
   return bool(first[0]) and first[0] == first[1]
 
