@@ -345,10 +345,9 @@ def test_ctrl_c_start_up_sweep(tmp_path):
     ("sac", "bang_bang", 2000, ("loss/temperature", "policy/target_entropy"), ".log_alpha"),
     # PPO: 4000 steps, more than its queue and the dataset's prefetch hold (~1500 with the
     # smoke config), so that the actors must wait for the learner to train: with 2000 a
-    # loaded machine finished before the learner's first step had compiled. ~2 min; make
-    # test-all runs it.
-    pytest.param("ppo", "gaussian", 4000, ("policy/clip_fraction", "policy/approx_kl"),
-                 ".opt_state", marks=pytest.mark.slow),
+    # loaded machine finished before the learner's first step had compiled. 36 s beside a
+    # training run (2026-12-25); in the default suite, as the PPO issue asks.
+    ("ppo", "gaussian", 4000, ("policy/clip_fraction", "policy/approx_kl"), ".opt_state"),
 ])
 def test_other_agents_program_stops_cleanly_and_both_runners_resume_it(
     tmp_path, start, agent, head, steps, columns, state_leaf):
