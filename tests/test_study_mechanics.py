@@ -133,6 +133,24 @@ def test_curves_of_runs_evaluated_on_different_steps(tmp_path):
   np.testing.assert_allclose(returns, [[1.0, 1.5, 2.0], [5.0, 10.0, 15.0]])
 
 
+def test_the_physics_figure_has_a_row_per_task_nominal_first():
+  """Each task's perturbed models sit in its row beside its nominal model; other curve studies
+  keep three panels to a row."""
+  physics = STUDIES["physics"]
+  specs = [base.RunSpec(task, "bang_bang", 0, variant) for task, variant in (
+      ("cartpole:swingup", "base"), ("cartpole:swingup", "phys-pole_mass"),
+      ("walker:walk", "base"), ("walker:walk", "phys-torso_mass"), ("walker:walk", "phys-friction"),
+      ("quadruped:run", "base"), ("quadruped:run", "phys-toe_friction"))]
+  rows = physics.grid(physics.panels([(spec, None) for spec in specs]))
+  assert [[label for label, _ in row] for row in rows] == [
+      ["cartpole:swingup nominal", "cartpole:swingup pole_mass"],
+      ["walker:walk nominal", "walker:walk torso_mass", "walker:walk friction"],
+      ["quadruped:run nominal", "quadruped:run toe_friction"]]
+  panels = STUDIES["heads"].panels([(base.RunSpec(task, "gaussian", 0), None) for task in (
+      "cartpole:swingup", "finger:spin", "walker:walk", "quadruped:run")])
+  assert [len(row) for row in STUDIES["heads"].grid(panels)] == [3, 1]
+
+
 @pytest.mark.slow  # ~1-2 min; make test-all runs it
 def test_cluster_scale_tasks_smoke(tmp_path):
   """humanoid:walk and dog:walk are one flag away: the protocol's cluster-scale budgets, here in

@@ -142,13 +142,13 @@ class _CurveStudy:
     """The figure, table.md and results.json from `out_dir` (its manifest and run data)."""
     specs, manifest = folder.read_manifest(out_dir)
     plt = base.pyplot()
-    panels = self.panels(specs)
-    columns = min(len(panels), 3)
-    rows_n = -(-len(panels) // columns)
-    figure, axes = plt.subplots(rows_n, columns, figsize=(4.6 * columns, 3.6 * rows_n),
+    grid = self.grid(self.panels(specs))
+    columns = max(len(row) for row in grid)
+    figure, axes = plt.subplots(len(grid), columns, figsize=(4.6 * columns, 3.6 * len(grid)),
                                 squeeze=False)
+    placed = [(axes[r][c], panel) for r, row in enumerate(grid) for c, panel in enumerate(row)]
     rows, results = [], {}
-    for ax, (label, groups) in zip(axes.flat, panels):
+    for ax, (label, groups) in placed:
       directories = {h: [folder.data_dir(out_dir, s) for s in group] for h, group in groups.items()}
       plot_curves(ax, directories, label)
       # Below the panel, never over a curve (each panel counts its own seeds).
@@ -160,8 +160,10 @@ class _CurveStudy:
         results[f"{label}/{head}"] = {**entry, "seeds": [s.seed for s in groups[head]]}
         rows.append([label, base.head_style(head)["label"], len(final), base.mean_std(final),
                      base.mean_std(best), f"{min(steps, default=0):,}"])
-    for ax in list(axes.flat)[len(panels):]:
-      ax.axis("off")
+    used = {id(ax) for ax, _ in placed}
+    for ax in axes.flat:
+      if id(ax) not in used:
+        ax.axis("off")
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
     folder.stamp_smoke(figure, manifest)
@@ -170,6 +172,10 @@ class _CurveStudy:
          "best evaluation", "env steps (fewest)"], rows) + self.notes(results)
     base.write_outputs(out_dir, self.name, {self.name: figure}, table, results,
                        folder.manifest_line(manifest) + self.preamble(specs))
+
+  def grid(self, panels) -> list:
+    """The figure's rows of panels: three to a row, in order."""
+    return [panels[i:i + 3] for i in range(0, len(panels), 3)]
 
   def preamble(self, specs) -> str:
     return ""
@@ -261,6 +267,14 @@ class Physics(_CurveStudy):
 
   def study_seeds(self, options, task):
     return options.pick("seeds", (0,) if options.smoke else protocol.DEFAULT_SEEDS)
+
+  def grid(self, panels):
+    """A row per task: its nominal model, then each perturbed one."""
+    rows = {}
+    for panel in panels:
+      first_run = next(iter(panel[1].values()))[0]
+      rows.setdefault(self.panel_task(first_run), []).append(panel)
+    return list(rows.values())
 
   def variants(self, task):
     from bangbang_acme.environments import perturbations
