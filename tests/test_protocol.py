@@ -170,6 +170,30 @@ def test_rates_measured_here_speak_for_this_machine(tmp_path):
   assert progress.combine_machines({}, {}).machine_factor == 1.0
 
 
+def test_a_keys_rate_here_is_its_latest_runs(tmp_path):
+  """The median of a key's latest RECENT_RUNS runs on this machine (by when they started), not of
+  all of them: older idle runs at 200 env steps/s must not speak for this session's 100-120."""
+  import json
+  from bangbang_acme import runs
+  options = base.Options(runs_dir=str(tmp_path / "runs"))
+  for seed, (started, steps_in_10_s) in enumerate([
+      ("2026-12-25T05:00:00Z", 1000), ("2026-12-22T11:00:00Z", 2000),
+      ("2026-12-25T06:00:00Z", 1200), ("2026-12-22T12:00:00Z", 2000),
+      ("2026-12-25T04:00:00Z", 1100), ("2026-12-22T13:00:00Z", 1900)]):
+    spec = base.RunSpec("cartpole:swingup", "gaussian", seed)
+    directory = base.run_dir(options, spec)
+    runs.prepare_run_dir(base.run_config(spec, options, 1000), directory, resume=False)
+    path = os.path.join(directory, "provenance.json")
+    json.dump([{**s, "time": started} for s in json.load(open(path))], open(path, "w"))
+    os.makedirs(os.path.join(directory, "logs"))
+    with open(os.path.join(directory, "logs", "actor_0.csv"), "w") as f:
+      f.write(f"env_steps,time\n1000,100.0\n{1000 + steps_in_10_s},110.0\n")
+  assert progress.RECENT_RUNS == 3
+  measured = progress.measured_rates(options, [], probed={})
+  assert measured == {("cartpole:swingup", "mpo"): [110.0, 100.0, 120.0]}
+  assert progress.task_rate(("cartpole:swingup", "mpo"), measured, {}) == 110.0
+
+
 def test_mpos_machine_factor_is_against_the_idle_probes():
   """A committed run's rate holds what ran beside it: against walker's loaded seed 0 (50 env
   steps/s) a machine at 42 looked 0.84x as fast and let the sweep expect cheetah at 110 env

@@ -18,6 +18,11 @@ from bangbang_acme.studies.folder import data_dir, env_steps_done, latest_checkp
 REFERENCE = agents.DEFAULT
 PROBES = os.path.join(os.path.dirname(CONFIGS), "docs", "results", "task-cost", "probes.jsonl")
 # (a checkout's; an installed package has none, and --status then estimates from its runs only)
+# A key's rate here is the median of its latest runs on this machine, not of all of them: machines
+# of one signature differ, and so does the load. 2026-12-25 05:25: --status put cartpole's MPO
+# runs here at 192 env steps/s, older idle ones (154-233) among them, where that session's ran at
+# 107-144; --until expected 17 min for runs that took 26.
+RECENT_RUNS = 3
 
 
 def probed_rates(path: str = PROBES) -> dict:
@@ -80,9 +85,9 @@ def measured_rates(options: Options, specs_and_budgets, committed=None, probed=N
   study folder of `options.committed` (a run counted once, by its name): a study that has not
   yet run an agent on any of its tasks still gets its ratio to MPO from other studies' runs.
   Runs trained on this machine (`runs.machine()`, in each stretch's provenance) speak for their
-  key alone; a key measured only elsewhere is scaled by this machine's speed ratio
-  (`combine_machines`, against the idle probes for MPO): a 2 GHz machine ran ~0.3× an
-  earlier one's idle rates. `probed`: the idle rates (default: `probed_rates()`)."""
+  key alone, the latest `RECENT_RUNS` of them (by their last stretch's start); a key measured
+  only elsewhere is scaled by this machine's speed ratio (`combine_machines`, against the idle
+  probes for MPO): a 2 GHz machine ran ~0.3× an earlier one's idle rates. `probed`: the idle rates (default: `probed_rates()`)."""
   here, elsewhere, committed, seen = {}, {}, committed or {}, set()
   this = runs.machine()
 
@@ -91,7 +96,10 @@ def measured_rates(options: Options, specs_and_budgets, committed=None, probed=N
     if rate:
       stretches = runs.read_provenance(directory)
       mine = bool(this and stretches) and all(s.get("machine") == this for s in stretches)
-      (here if mine else elsewhere).setdefault(key, []).append(rate)
+      if mine:
+        here.setdefault(key, []).append((max(str(s.get("time", "")) for s in stretches), rate))
+      else:
+        elsewhere.setdefault(key, []).append(rate)
 
   for spec, budget in specs_and_budgets:
     directory = run_dir(options, spec)
@@ -109,6 +117,8 @@ def measured_rates(options: Options, specs_and_budgets, committed=None, probed=N
     except (FileNotFoundError, ValueError):
       continue
     add((config.task, config.agent), directory)
+  here = {key: [rate for _, rate in sorted(timed, key=lambda t: t[0])[-RECENT_RUNS:]]
+          for key, timed in here.items()}
   return combine_machines(here, elsewhere, probed_rates() if probed is None else probed)
 
 
