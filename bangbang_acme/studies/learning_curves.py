@@ -89,6 +89,7 @@ class _CurveStudy:
   tasks = ()
   head_defaults = base.HEADS
   per_run_analysis = False  # drawn from the runs' evaluator logs alone (folder.committed_runs)
+  rows_share_y = False  # one y range per row of the figure (its panels compared side by side)
 
   def default_tasks(self) -> tuple:
     return self.tasks
@@ -160,6 +161,11 @@ class _CurveStudy:
         results[f"{label}/{head}"] = {**entry, "seeds": [s.seed for s in groups[head]]}
         rows.append([label, base.head_style(head)["label"], len(final), base.mean_std(final),
                      base.mean_std(best), f"{min(steps, default=0):,}"])
+    if self.rows_share_y:
+      for r, row in enumerate(grid):
+        lows, highs = zip(*(axes[r][c].get_ylim() for c in range(len(row))))
+        for c in range(len(row)):
+          axes[r][c].set_ylim(min(lows), max(highs))
     used = {id(ax) for ax, _ in placed}
     for ax in axes.flat:
       if id(ax) not in used:
@@ -261,6 +267,7 @@ class Physics(_CurveStudy):
   doc = "Training under perturbed physics (return on the perturbed model)"
   tasks = ("cartpole:swingup", "walker:walk", "quadruped:run")
   head_defaults = ("gaussian", "bang_bang")
+  rows_share_y = True
 
   def study_heads(self, options, task):
     return options.pick("heads", self.head_defaults)
