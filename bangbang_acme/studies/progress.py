@@ -87,7 +87,8 @@ def measured_rates(options: Options, specs_and_budgets, committed=None, probed=N
   Runs trained on this machine (`runs.machine()`, in each stretch's provenance) speak for their
   key alone, the latest `RECENT_RUNS` of them (by their last stretch's start); a key measured
   only elsewhere is scaled by this machine's speed ratio (`combine_machines`, against the idle
-  probes for MPO): a 2 GHz machine ran ~0.3× an earlier one's idle rates. `probed`: the idle rates (default: `probed_rates()`)."""
+  probes for MPO): a 2 GHz machine ran ~0.3× an earlier one's idle rates. `probed`: the idle
+  rates (default: `probed_rates()`)."""
   here, elsewhere, committed, seen = {}, {}, committed or {}, set()
   this = runs.machine()
 
