@@ -161,14 +161,12 @@ class _CurveStudy:
         results[f"{label}/{head}"] = {**entry, "seeds": [s.seed for s in groups[head]]}
         rows.append([label, base.head_style(head)["label"], len(final), base.mean_std(final),
                      base.mean_std(best), f"{min(steps, default=0):,}"])
-    if self.rows_share_y:
-      for r, row in enumerate(grid):
-        lows, highs = zip(*(axes[r][c].get_ylim() for c in range(len(row))))
-        for c in range(len(row)):
-          axes[r][c].set_ylim(min(lows), max(highs))
-    used = {id(ax) for ax, _ in placed}
-    for ax in axes.flat:
-      if id(ax) not in used:
+    for row_axes, row in zip(axes, grid):
+      if self.rows_share_y:
+        lows, highs = zip(*(ax.get_ylim() for ax in row_axes[:len(row)]))
+        for ax in row_axes[:len(row)]:
+          ax.set_ylim(min(lows), max(highs))
+      for ax in row_axes[len(row):]:
         ax.axis("off")
     figure.suptitle(self.doc + (" (SMOKE)" if manifest.get("smoke") else ""))
     figure.tight_layout()
